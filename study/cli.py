@@ -1,0 +1,199 @@
+"""The command-line face of the study: ``delta-study run | describe | bench | sweep | report | regress``.
+
+Degrees exist only here (plan and elevation angles); everything handed to the package is SI. Every
+error is one line on stderr (``error: ...``) and a non-zero exit; output files are written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+from study.errors import StudyError
+from study.trajectory import (PAPER_DT, PAPER_DURATION, PAPER_ELEVATION_DEG, PAPER_PLAN_DEG, PAPER_SPEED,
+                              straight_line)
+
+EXIT_ERROR = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, like every other error
+        raise StudyError(message)
+
+
+def _add_path_args(p: argparse.ArgumentParser, sweep: bool = False) -> None:
+    if not sweep:
+        p.add_argument("--plan", type=float, default=PAPER_PLAN_DEG, help="plan angle of the path (deg)")
+        p.add_argument("--elevation", type=float, default=PAPER_ELEVATION_DEG,
+                       help="elevation angle of the path, positive up (deg)")
+    p.add_argument("--speed", type=float, default=PAPER_SPEED, help="platform speed (m/s)")
+    p.add_argument("--duration", type=float, default=PAPER_DURATION, help="duration of the path (s)")
+    p.add_argument("--dt", type=float, default=PAPER_DT, help="sample interval (s)")
+    p.add_argument("--robot", default=None, help="robot parameter file (TOML; default models/d3s800.toml)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="delta-study", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    run = sub.add_parser("run", help="run one pipeline on one path and write a tidy CSV")
+    run.add_argument("--pipeline", required=True)
+    run.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE")
+    _add_path_args(run)
+    run.add_argument("--out", required=True, help="output CSV (a provenance file FILE.json is written beside)")
+
+    describe = sub.add_parser("describe", help="the model's own counts of bodies, joints, constraints")
+    describe.add_argument("--pipeline", required=True)
+    describe.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE")
+    describe.add_argument("--robot", default=None)
+    describe.add_argument("--json", action="store_true", help="print JSON (default: a short text)")
+
+    bench = sub.add_parser("bench", help="median microseconds per sample of each pipeline, in one run")
+    bench.add_argument("--pipeline", action="append", default=None)
+    bench.add_argument("--repeats", type=int, default=5)
+    _add_path_args(bench)
+    bench.add_argument("--json", action="store_true")
+    bench.add_argument("--out", default=None, help="also write the JSON to this file")
+
+    table = sub.add_parser("table", help="print a per-chain comparison of pipelines on one path")
+    table.add_argument("--pipeline", action="append", default=None)
+    _add_path_args(table)
+
+    try:
+        from study import sweep as _sweep  # noqa: F401  (the study subcommands, when present)
+    except ImportError:
+        pass
+    else:
+        _sweep.add_subcommands(sub, _add_path_args)
+    return parser
+
+
+def _trajectory(args, robot):
+    return straight_line(robot, plan=math.radians(args.plan), elevation=math.radians(args.elevation),
+                         speed=args.speed, duration=args.duration, dt=args.dt)
+
+
+def cmd_run(args) -> int:
+    from study.io import write_csv, write_json
+    from study.params import load_robot
+    from study.pipelines import parse_variant_args, run_pipeline
+    from study.provenance import provenance
+
+    if not args.out.endswith(".csv"):
+        raise StudyError(f"--out must name a .csv file, got {args.out!r}")
+    robot = load_robot(args.robot)
+    trajectory = _trajectory(args, robot)
+    result = run_pipeline(args.pipeline, robot, trajectory, parse_variant_args(args.variant))
+    write_csv(result.to_frame(), args.out)
+    write_json({"pipeline": result.pipeline, "variant": result.variant, "status": result.status,
+                "message": result.message, "path": {"plan_deg": args.plan, "elevation_deg": args.elevation,
+                                                    "speed": args.speed, "duration": args.duration,
+                                                    "dt": args.dt},
+                "robot": robot.to_dict(), "options": result.options,
+                "setup_seconds": result.setup_seconds, "us_per_sample": result.us_per_sample,
+                "provenance": provenance()}, args.out[:-4] + ".json")
+    if result.status != "ok":
+        print(f"warning: {result.pipeline} [{result.variant_label}]: {result.status}: {result.message}",
+              file=sys.stderr)
+    return 0
+
+
+def cmd_describe(args) -> int:
+    from study.params import load_robot
+    from study.pipelines import describe_pipeline, parse_variant_args
+
+    info = describe_pipeline(args.pipeline, load_robot(args.robot), parse_variant_args(args.variant))
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        for key, value in info.items():
+            print(f"{key:12s} {value}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from study.bench import bench
+    from study.io import write_json
+    from study.params import load_robot
+    from study.pipelines import pipeline_names
+
+    if args.repeats < 1:
+        raise StudyError(f"--repeats must be at least 1, got {args.repeats}")
+    robot = load_robot(args.robot)
+    names = args.pipeline or _available_pipelines(pipeline_names())
+    out = bench(robot, _trajectory(args, robot), names, repeats=args.repeats)
+    if args.out:
+        write_json(out, args.out)
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        for name, entry in out.items():
+            extra = f"  ({entry['ratio_to_bare_solve_66']:.2f} x bare solve)" if "ratio_to_bare_solve_66" in entry else ""
+            print(f"{name:28s} {entry['us_per_sample']:10.2f} us/sample{extra}")
+    return 0
+
+
+def _available_pipelines(names: list[str]) -> list[str]:
+    """Pipelines whose module imports (engines not yet built are left out of default lists)."""
+    import importlib
+
+    from study.pipelines import REGISTRY
+    out = []
+    for name in names:
+        try:
+            importlib.import_module(REGISTRY[name].module)
+        except ModuleNotFoundError:
+            continue
+        out.append(name)
+    return out
+
+
+def cmd_table(args) -> int:
+    """Per-chain max |d theta| and |d omega| of each pipeline against the loop closure, on one path."""
+    import numpy as np
+
+    from study.params import load_robot
+    from study.pipelines import REFERENCE, pipeline_names, run_pipeline
+
+    robot = load_robot(args.robot)
+    trajectory = _trajectory(args, robot)
+    names = args.pipeline or _available_pipelines(pipeline_names())
+    reference = run_pipeline(REFERENCE, robot, trajectory)
+    print(f"path: plan {args.plan} deg, elevation {args.elevation} deg, {args.speed} m/s for "
+          f"{args.duration} s, dt {args.dt} s ({trajectory.n} samples)")
+    print(f"{'pipeline':14s} {'variant':40s} {'chain':>5s} {'max|dtheta| rad':>16s} {'max|domega| rad/s':>18s} "
+          f"{'peak|omega|':>12s} {'us/sample':>10s}")
+    for name in names:
+        result = run_pipeline(name, robot, trajectory)
+        for i in range(3):
+            dth = np.max(np.abs(result.theta[:, i] - reference.theta[:, i]))
+            dom = np.max(np.abs(result.omega[:, i] - reference.omega[:, i]))
+            peak = np.max(np.abs(reference.omega[:, i]))
+            print(f"{name:14s} {result.variant_label:40s} {i + 1:5d} {dth:16.3e} {dom:18.3e} {peak:12.4f} "
+                  f"{result.us_per_sample:10.1f}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "describe": cmd_describe, "bench": cmd_bench, "table": cmd_table}
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        handler = COMMANDS.get(args.command) or args.handler
+        return handler(args)
+    except StudyError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # an engine or library failure the code did not anticipate: still one line
+        if os.environ.get("DELTA_STUDY_DEBUG"):
+            raise
+        print(f"error: internal failure ({type(exc).__name__}: {exc}); set DELTA_STUDY_DEBUG=1 for the "
+              "traceback", file=sys.stderr)
+        return EXIT_ERROR + 1

@@ -1,0 +1,192 @@
+"""The robot: one frozen dataclass read from ``models/*.toml`` and validated once.
+
+Conventions (also in ``models/README.md``): base frame at the centre of the plane of the three arm
+revolute joints, z up. Chain i lies at plan angle ``alpha_i``; ``e_r = (cos a, sin a, 0)``,
+``e_t = (-sin a, cos a, 0)``. The arm angle ``theta_i`` is measured below the base plane (positive
+down): arm tip ``b_i = a_i + L (cos theta_i e_r - sin theta_i e_z)`` with ``a_i = R e_r``. The two
+forearms of a chain are ``Lr`` apart: ``b_ij = b_i +/- (Lr/2) e_t`` and
+``c_ij = P + r (cos(alpha_i +/- delta), sin(alpha_i +/- delta), 0)``, ``sin delta = (Lr/2)/r``
+(j = 1 takes the + sign).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from study.errors import ParameterError
+from study.paths import DEFAULT_ROBOT
+
+LENGTH_KEYS = ("R", "r", "L", "Lf", "Lr", "d1", "d2")
+_LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
+_ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
+E_Z = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class Robot:
+    """Geometry of a symmetric Delta robot with paired forearms, SI units.
+
+    Attributes
+    ----------
+    name : str
+    R, r, L, Lf, Lr, d1, d2 : float
+        Base radius, platform radius, arm, forearm, connecting rod, and the distances from the upper
+        spherical joint b_ij to the rod joints s_ij and t_ij along the forearm (m).
+    alpha : tuple of 3 floats
+        Plan angles of the chains (rad).
+    source : str
+        Where the numbers come from.
+    """
+
+    name: str
+    R: float
+    r: float
+    L: float
+    Lf: float
+    Lr: float
+    d1: float
+    d2: float
+    alpha: tuple[float, float, float]
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        check_robot(self)
+
+    # ---- derived geometry (cheap; computed on demand) ----
+    @property
+    def delta(self) -> float:
+        """Half the angle subtended at the platform centre by the two lower joints of a chain (rad)."""
+        return math.asin(0.5 * self.Lr / self.r)
+
+    @property
+    def r_eff(self) -> float:
+        """Radial distance of the chain's lower-joint midpoint from the platform centre, r cos(delta) (m)."""
+        return self.r * math.cos(self.delta)
+
+    @property
+    def e_r(self) -> np.ndarray:
+        """Radial unit vectors of the chains, shape (3, 3): row i is e_r of chain i+1."""
+        a = np.asarray(self.alpha)
+        return np.stack([np.cos(a), np.sin(a), np.zeros(3)], axis=1)
+
+    @property
+    def e_t(self) -> np.ndarray:
+        """Tangential unit vectors (the arm joint axes), shape (3, 3)."""
+        a = np.asarray(self.alpha)
+        return np.stack([-np.sin(a), np.cos(a), np.zeros(3)], axis=1)
+
+    @property
+    def a(self) -> np.ndarray:
+        """Arm revolute joint positions a_i = R e_r, shape (3, 3) (m)."""
+        return self.R * self.e_r
+
+    @property
+    def home(self) -> np.ndarray:
+        """Platform centre P at home (all theta_i = 0), shape (3,) (m)."""
+        horizontal = self.R + self.L - self.r_eff
+        return np.array([0.0, 0.0, -math.sqrt(self.Lf**2 - horizontal**2)])
+
+    def arm_tips(self, theta: np.ndarray) -> np.ndarray:
+        """Arm tips b_i for arm angles ``theta`` (3,) rad, shape (3, 3) (m)."""
+        theta = np.asarray(theta, dtype=float)
+        return self.a + self.L * (np.cos(theta)[:, None] * self.e_r - np.sin(theta)[:, None] * E_Z)
+
+    def upper_joints(self, theta: np.ndarray) -> np.ndarray:
+        """Upper spherical joints b_ij, shape (3, 2, 3): [chain, j, xyz] (m)."""
+        b = self.arm_tips(theta)
+        half = 0.5 * self.Lr * self.e_t
+        return np.stack([b + half, b - half], axis=1)
+
+    def lower_joint_offsets(self) -> np.ndarray:
+        """Lower spherical joints relative to P, c_ij - P, shape (3, 2, 3) (m); all on the circle r."""
+        half = 0.5 * self.Lr * self.e_t
+        mid = self.r_eff * self.e_r
+        return np.stack([mid + half, mid - half], axis=1)
+
+    def lower_joints(self, P: np.ndarray) -> np.ndarray:
+        """Lower spherical joints c_ij for platform centre ``P`` (3,), shape (3, 2, 3) (m)."""
+        return np.asarray(P, dtype=float) + self.lower_joint_offsets()
+
+    def to_dict(self) -> dict:
+        """Plain dict for manifests (SI units, alpha in rad)."""
+        d = asdict(self)
+        d["alpha"] = list(self.alpha)
+        return d
+
+
+def check_robot(robot: Robot) -> None:
+    """Raise ParameterError, naming the value, if the geometry cannot form a Delta robot."""
+    for key in LENGTH_KEYS:
+        value = getattr(robot, key)
+        if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0.0:
+            raise ParameterError(f"robot parameter {key} must be a positive length in m, got {value!r}")
+    if len(robot.alpha) != 3 or not all(math.isfinite(a) for a in robot.alpha):
+        raise ParameterError(f"robot parameter alpha must be three finite angles, got {robot.alpha!r}")
+    if robot.Lr >= 2.0 * robot.r:
+        raise ParameterError(
+            f"connecting rod Lr = {robot.Lr} m does not fit on the platform circle of radius r = {robot.r} m "
+            "(need Lr < 2 r)")
+    if not robot.d1 < robot.d2 < robot.Lf:
+        raise ParameterError(
+            f"rod joints must lie on the forearm in order: need d1 < d2 < Lf, got d1 = {robot.d1}, "
+            f"d2 = {robot.d2}, Lf = {robot.Lf} m")
+    horizontal = robot.R + robot.L - robot.r_eff
+    if horizontal <= 0.0 or horizontal >= robot.Lf:
+        raise ParameterError(
+            f"the platform cannot reach home (all theta = 0): horizontal gap R + L - r cos(delta) = "
+            f"{horizontal:.6g} m must lie in (0, Lf = {robot.Lf} m)")
+    a = np.sort(np.mod(np.asarray(robot.alpha), 2 * math.pi))
+    if np.min(np.diff(np.append(a, a[0] + 2 * math.pi))) < 1e-6:
+        raise ParameterError(f"chain angles must be distinct, got {robot.alpha!r}")
+
+
+def _quantity(table: dict, key: str, units: dict[str, float], path: Path):
+    try:
+        entry = table[key]
+    except KeyError:
+        raise ParameterError(f"{path}: missing key {key!r}") from None
+    if not isinstance(entry, dict) or "value" not in entry or "unit" not in entry:
+        raise ParameterError(f"{path}: {key} must be a table {{ value = ..., unit = ... }}, got {entry!r}")
+    unit = entry["unit"]
+    if unit not in units:
+        raise ParameterError(f"{path}: {key} has unit {unit!r}; expected one of {sorted(units)}")
+    value = entry["value"]
+    scale = units[unit]
+    try:
+        if isinstance(value, list):
+            return tuple(float(v) * scale for v in value)
+        return float(value) * scale
+    except (TypeError, ValueError):
+        raise ParameterError(f"{path}: {key} value must be numeric, got {value!r}") from None
+
+
+def load_robot(path: str | Path | None = None) -> Robot:
+    """Read and validate a robot parameter file (TOML, see ``models/d3s800.toml``).
+
+    Raises
+    ------
+    ParameterError
+        Missing file or key, wrong unit, or a geometry that cannot form the robot.
+    """
+    path = Path(path) if path is not None else DEFAULT_ROBOT
+    try:
+        with open(path, "rb") as fh:
+            doc = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ParameterError(f"robot file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML ({exc})") from None
+    for section in ("robot", "lengths", "chains"):
+        if section not in doc:
+            raise ParameterError(f"{path}: missing section [{section}]")
+    lengths = {k: _quantity(doc["lengths"], k, _LENGTH_UNITS, path) for k in LENGTH_KEYS}
+    alpha = _quantity(doc["chains"], "alpha", _ANGLE_UNITS, path)
+    if not isinstance(alpha, tuple) or len(alpha) != 3:
+        raise ParameterError(f"{path}: chains.alpha must list three angles")
+    return Robot(name=str(doc["robot"].get("name", path.stem)), alpha=alpha,
+                 source=str(doc["robot"].get("source", str(path))), **lengths)
