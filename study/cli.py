@@ -62,12 +62,18 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--pipeline", action="append", default=None)
     _add_path_args(table)
 
-    try:
-        from study import sweep as _sweep  # noqa: F401  (the study subcommands, when present)
-    except ImportError:
-        pass
-    else:
-        _sweep.add_subcommands(sub, _add_path_args)
+    sweep = sub.add_parser("sweep", help="every pipeline and variant over a grid of paths, with metrics")
+    sweep.add_argument("--preset", choices=("report", "baseline"), default=None,
+                       help="a named grid and pipeline set of the study (overrides --plan/--elevation/--pipeline)")
+    sweep.add_argument("--plan", default="0:355:5", help="plan angles START:STOP:STEP or a list (deg)")
+    sweep.add_argument("--elevation", default="45", help="elevation angles DEG[,DEG...] (deg)")
+    sweep.add_argument("--pipeline", action="append", default=None, metavar="NAME[:KEY=VALUE,...]")
+    sweep.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE",
+                       help="applied to every chosen pipeline that has KEY")
+    _add_path_args(sweep, sweep=True)
+    sweep.add_argument("--jobs", type=int, default=1)
+    sweep.add_argument("--scheduler", default=None, help="address of a Dask distributed scheduler")
+    sweep.add_argument("--out", default=None, help="output folder (default results/sweep)")
     return parser
 
 
@@ -177,7 +183,30 @@ def cmd_table(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "describe": cmd_describe, "bench": cmd_bench, "table": cmd_table}
+def cmd_sweep(args) -> int:
+    from study import sweep as sw
+    from study.params import load_robot
+    from study.paths import SWEEP
+
+    robot = load_robot(args.robot)
+    if args.preset:
+        cases = sw.PRESETS[args.preset].cases()
+    else:
+        names = args.pipeline or list(sw.STUDY_CHOICES)
+        choices = sw.check_choices([sw.PipelineChoice.parse(n) for n in names], args.variant)
+        cases = sw.build_cases(choices, sw.parse_range(args.plan), sw.parse_range(args.elevation),
+                               args.speed, args.duration, args.dt)
+    out = args.out or str(SWEEP)
+    options = {k: v for k, v in vars(args).items() if k not in ("handler",)}
+    result = sw.sweep(cases, robot, out, jobs=args.jobs, scheduler=args.scheduler, options=options)
+    print(f"sweep: {result.n_cases} cases ({result.n_run} run, {result.n_cached} cached, {result.n_failed} "
+          f"failed) in {result.seconds:.1f} s -> {result.out_dir}/metrics.csv")
+    for line in result.failures[:10]:
+        print(f"  failed: {line}")
+    return 0
+
+
+COMMANDS = {"sweep": cmd_sweep, "run": cmd_run, "describe": cmd_describe, "bench": cmd_bench, "table": cmd_table}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,9 +27,11 @@ def atomic_path(target: str | Path):
             os.unlink(tmp)
 
 
-def write_csv(frame: pd.DataFrame, target: str | Path) -> None:
+def write_csv(frame: pd.DataFrame, target: str | Path, float_format: str | None = None) -> None:
+    """CSV (gzip when ``target`` ends in .gz); floats as shortest round-trip text unless ``float_format``."""
+    compression = "gzip" if str(target).endswith(".gz") else None
     with atomic_path(target) as tmp:
-        frame.to_csv(tmp, index=False, float_format="%.17g")
+        frame.to_csv(tmp, index=False, float_format=float_format, compression=compression)
 
 
 def write_json(data, target: str | Path) -> None:

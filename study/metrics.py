@@ -1,0 +1,56 @@
+"""Per-chain deviation metrics of a pipeline result against the loop-closure reference.
+
+All errors are pointwise over the samples of one case: ``d theta = theta - theta_ref`` (rad) and
+``d omega = omega - omega_ref`` (rad/s). ``rel_max_omega_error`` divides the largest |d omega| by the
+chain's peak |omega_ref| on that path, so that chains and paths of different speed compare.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from study.result import PipelineResult
+
+METRIC_COLUMNS = ("max_abs_theta_error", "max_abs_omega_error", "rms_omega_error", "rel_max_omega_error",
+                  "peak_omega", "max_platform_error", "max_residual")
+
+
+def chain_metrics(result: PipelineResult, reference: PipelineResult) -> pd.DataFrame:
+    """One row per chain (1..3) with the columns ``METRIC_COLUMNS``.
+
+    Parameters
+    ----------
+    result, reference : PipelineResult
+        On the same trajectory (same sample times).
+    """
+    if result.n != reference.n or not np.allclose(result.t, reference.t, rtol=0, atol=1e-12):
+        raise ValueError("result and reference are not sampled at the same times")
+    # np.max (not nanmax): a sample the pipeline did not compute (NaN) must not read as 'no error'.
+    d_theta = np.abs(result.theta - reference.theta)
+    d_omega = np.abs(result.omega - reference.omega)
+    peak = np.max(np.abs(reference.omega), axis=0)
+    platform_error = np.max(np.linalg.norm(result.platform - reference.platform, axis=1))
+    residual = np.nanmax(result.residual) if np.isfinite(result.residual).any() else np.nan
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frame = pd.DataFrame({
+            "chain": np.arange(1, 4),
+            "max_abs_theta_error": np.max(d_theta, axis=0),
+            "max_abs_omega_error": np.max(d_omega, axis=0),
+            "rms_omega_error": np.sqrt(np.mean(d_omega**2, axis=0)),
+            "rel_max_omega_error": np.max(d_omega, axis=0) / peak,
+            "peak_omega": peak,
+            "max_platform_error": platform_error,
+            "max_residual": residual,
+        })
+    return frame
+
+
+def pair_metrics(a: pd.DataFrame, b: pd.DataFrame) -> pd.DataFrame:
+    """Per-chain max |omega_a - omega_b| and |theta_a - theta_b| of two tidy sample tables of one path
+    (columns t, chain, theta, omega): the paper's own comparison, simplified against the typical model."""
+    merged = a.merge(b, on=["t", "chain"], suffixes=("_a", "_b"))
+    merged["d_theta"] = (merged.theta_a - merged.theta_b).abs()
+    merged["d_omega"] = (merged.omega_a - merged.omega_b).abs()
+    return merged.groupby("chain").agg(max_abs_theta_difference=("d_theta", "max"),
+                                       max_abs_omega_difference=("d_omega", "max")).reset_index()
