@@ -4,8 +4,9 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 CLI    := $(BIN)/delta-study
+JOBS   ?= 2
 
-.PHONY: setup test run bench clean
+.PHONY: setup test run bench sweep report regress baseline clean
 
 setup: $(STAMP)
 
@@ -18,12 +19,32 @@ $(STAMP): pyproject.toml
 test: setup
 	$(BIN)/python -m pytest -q
 
+# The paper's path through every pipeline: a per-chain table against the loop closure.
 run: setup
 	$(CLI) table
 
 bench: setup
-	$(CLI) bench
+	$(CLI) bench --out results/bench.json
+
+# The default study grid (cached: a rerun with the same inputs does no work).
+sweep: setup
+	$(CLI) sweep --preset report --jobs $(JOBS)
+
+# The whole study: sweep, paper-path data, dt convergence, one bench run, figures and report.
+report: sweep
+	$(CLI) paper
+	$(CLI) convergence
+	$(CLI) bench --out results/bench.json
+	$(CLI) report
+
+regress: setup
+	$(CLI) regress --jobs $(JOBS)
+
+# Rewrite the committed baseline deliberately: make baseline REASON="why"
+baseline: setup
+	@test -n "$(REASON)" || { echo "error: say why: make baseline REASON='...'" >&2; exit 2; }
+	$(CLI) baseline --jobs $(JOBS) --reason "$(REASON)"
 
 clean:
-	rm -rf results/sweep results/run report/figures .pytest_cache
+	rm -rf results/sweep results/paper results/convergence results/regress results/bench.json report/figures .pytest_cache
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -74,6 +74,28 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--jobs", type=int, default=1)
     sweep.add_argument("--scheduler", default=None, help="address of a Dask distributed scheduler")
     sweep.add_argument("--out", default=None, help="output folder (default results/sweep)")
+    paper = sub.add_parser("paper", help="the paper's path through every study choice, with figure data")
+    paper.add_argument("--out", default=None, help="default results/paper")
+    paper.add_argument("--robot", default=None)
+
+    conv = sub.add_parser("convergence", help="error against dt on the paper's path")
+    conv.add_argument("--out", default=None, help="default results/convergence")
+    conv.add_argument("--robot", default=None)
+
+    report = sub.add_parser("report", help="figures and report/report.md from results/")
+    report.add_argument("--results", default=None)
+    report.add_argument("--out", default=None, help="default report/")
+
+    regress = sub.add_parser("regress", help="rerun the reduced sweep and compare with the committed baseline")
+    regress.add_argument("--baseline", default=None, help="baseline folder (default results/baseline)")
+    regress.add_argument("--out", default=None, help="where the rerun goes (default results/regress)")
+    regress.add_argument("--jobs", type=int, default=1)
+    regress.add_argument("--robot", default=None)
+
+    baseline = sub.add_parser("baseline", help="rewrite the committed baseline deliberately")
+    baseline.add_argument("--reason", required=True, help="why the baseline changes (kept in its manifest)")
+    baseline.add_argument("--jobs", type=int, default=1)
+    baseline.add_argument("--robot", default=None)
     return parser
 
 
@@ -206,7 +228,82 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-COMMANDS = {"sweep": cmd_sweep, "run": cmd_run, "describe": cmd_describe, "bench": cmd_bench, "table": cmd_table}
+def cmd_regress(args) -> int:
+    from study import regress as rg
+    from study import sweep as sw
+    from study.params import load_robot
+    from study.paths import BASELINE, RESULTS
+
+    baseline_dir = args.baseline or str(BASELINE)
+    baseline_file = f"{baseline_dir}/metrics.csv"
+    try:
+        old = rg.read_metrics(baseline_file)
+    except FileNotFoundError:
+        raise StudyError(f"no baseline at {baseline_file}; create one with 'make baseline'") from None
+    result = sw.sweep(sw.PRESETS["baseline"].cases(), load_robot(args.robot), args.out or str(RESULTS / "regress"),
+                      jobs=args.jobs, options={"preset": "baseline"})
+    comparison = rg.compare(rg.read_metrics(result.out_dir / "metrics.csv"), old)
+    print(rg.format_report(comparison))
+    return 0 if comparison.ok else 1
+
+
+def cmd_baseline(args) -> int:
+    from study import sweep as sw
+    from study.io import write_csv, write_json
+    from study.params import load_robot
+    from study.paths import BASELINE, RESULTS
+
+    if not args.reason.strip():
+        raise StudyError("--reason must say why the baseline changes")
+    result = sw.sweep(sw.PRESETS["baseline"].cases(), load_robot(args.robot), RESULTS / "regress",
+                      jobs=args.jobs, options={"preset": "baseline"})
+    failed = result.metrics[result.metrics.status == "failed"]
+    if not failed.empty:
+        raise StudyError(f"{len(failed) // 3} baseline cases failed; a baseline must not record failures "
+                         f"(first: {failed.iloc[0].message})")
+    BASELINE.mkdir(parents=True, exist_ok=True)
+    manifest = json.loads((result.out_dir / "manifest.json").read_text())
+    manifest["reason"] = args.reason
+    columns = [c for c in result.metrics.columns if c != "case"]
+    write_csv(result.metrics[columns], BASELINE / "metrics.csv")
+    write_json(manifest, BASELINE / "manifest.json")
+    print(f"baseline: {len(result.metrics)} rows -> {BASELINE / 'metrics.csv'} ({args.reason})")
+    return 0
+
+
+def cmd_paper(args) -> int:
+    from study.paper_path import write_paper_data
+    from study.params import load_robot
+    from study.paths import RESULTS
+
+    out = write_paper_data(load_robot(args.robot), args.out or RESULTS / "paper")
+    print(f"paper path: every study choice -> {out}")
+    return 0
+
+
+def cmd_convergence(args) -> int:
+    from study.convergence import write_convergence
+    from study.params import load_robot
+    from study.paths import RESULTS
+
+    out = write_convergence(load_robot(args.robot), args.out or RESULTS / "convergence")
+    print(f"convergence in dt -> {out}/dt_convergence.csv")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from study.paths import REPORT, RESULTS
+    from study.report import write_report
+
+    try:
+        path = write_report(args.results or RESULTS, args.out or REPORT)
+    except FileNotFoundError as exc:
+        raise StudyError(f"report input missing ({exc.filename}); run 'make report' for the whole chain") from None
+    print(f"report -> {path}")
+    return 0
+
+
+COMMANDS = {"paper": cmd_paper, "convergence": cmd_convergence, "report": cmd_report, "regress": cmd_regress, "baseline": cmd_baseline, "sweep": cmd_sweep, "run": cmd_run, "describe": cmd_describe, "bench": cmd_bench, "table": cmd_table}
 
 
 def main(argv: list[str] | None = None) -> int:

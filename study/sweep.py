@@ -107,6 +107,15 @@ class SweepResult:
     failures: list[str] = field(default_factory=list)
 
 
+def short_label(pipeline: str, variant: str) -> str:
+    """``simplified flarm=azimuth solver=lstsq``: the pipeline and only its non-default variant values."""
+    from study.pipelines import get_module
+    defaults = {key: values[0] for key, values in get_module(pipeline).VARIANTS.items()}
+    changed = [item for item in variant.split() if item != "-" and
+               defaults.get(item.partition("=")[0]) != item.partition("=")[2]]
+    return " ".join([pipeline, *changed])
+
+
 def code_fingerprint() -> str:
     """Hash of the study's code and models: a code change invalidates cached cases."""
     h = hashlib.sha256()
@@ -248,10 +257,13 @@ def sweep(cases: list[Case], robot: Robot, out_dir: str | Path, jobs: int = 1, s
     metrics = pd.concat([pd.read_csv(_cache_paths(out_dir, key)[0], keep_default_na=False,
                                      na_values=[""]) for key in dict.fromkeys(keys)], ignore_index=True)
     metrics["message"] = metrics["message"].fillna("")
+    labels = {pv: short_label(*pv) for pv in set(zip(metrics.pipeline, metrics.variant))}
+    metrics.insert(0, "label", [labels[pv] for pv in zip(metrics.pipeline, metrics.variant)])
     write_csv(metrics, out_dir / "metrics.csv")
     samples = pd.concat([pd.read_csv(_cache_paths(out_dir, key)[1]) for key in dict.fromkeys(keys)],
                         ignore_index=True)
     with_rank = samples.astype({"rank": "Int64"})
+    with_rank.insert(1, "label", [labels.get(pv, pv[0]) for pv in zip(samples.pipeline, samples.variant)])
     # 12 significant digits keep the file compact; every error figure is computed before rounding.
     write_csv(with_rank, out_dir / "samples.csv.gz", float_format="%.12g")
     write_csv(paper_comparison(samples), out_dir / "paper_comparison.csv")

@@ -1,0 +1,62 @@
+"""Convergence with the sample interval dt on the paper's path: how a pipeline's error against the loop
+closure moves as dt shrinks.
+
+Two questions of the study (Figure 7): the drift of the paper's 'direct' approach (simplified,
+``position=integrate``: explicit integration of the solved velocities, no position correction; its
+position error should fall like dt), and the error of MuJoCo's native soft-constraint stepping against
+its timestep (the pipeline steps at the trajectory's dt, see models/mujoco/README.md). Exudyn's dt
+convergence is recorded beside them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from study.io import write_csv, write_json
+from study.metrics import chain_metrics
+from study.params import Robot
+from study.pipelines import REFERENCE, run_pipeline
+from study.provenance import provenance
+from study.sweep import PipelineChoice
+from study.trajectory import straight_line
+
+CONVERGENCE_CHOICES = ("simplified:position=integrate", "mujoco", "exudyn")
+DTS = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)  # s
+
+
+def convergence(robot: Robot, choices=CONVERGENCE_CHOICES, dts=DTS) -> pd.DataFrame:
+    """Per choice, dt and chain: max |d theta|, max |d omega|, max residual on the paper's path."""
+    frames = []
+    for text in choices:
+        choice = PipelineChoice.parse(text)
+        for dt in dts:
+            trajectory = straight_line(robot, dt=dt)
+            reference = run_pipeline(REFERENCE, robot, trajectory)
+            try:
+                result = run_pipeline(choice.name, robot, trajectory, dict(choice.overrides))
+            except Exception as exc:  # recorded, the table goes on
+                frames.append(pd.DataFrame([{"choice": str(choice), "pipeline": choice.name, "dt": dt,
+                                             "chain": c, "status": "failed",
+                                             "message": str(exc).splitlines()[0]} for c in (1, 2, 3)]))
+                continue
+            frame = chain_metrics(result, reference)
+            frame.insert(0, "dt", dt)
+            frame.insert(0, "variant", result.variant_label)
+            frame.insert(0, "pipeline", choice.name)
+            frame.insert(0, "choice", str(choice))
+            frame["us_per_sample"] = result.us_per_sample
+            frame["status"] = result.status
+            frame["message"] = result.message
+            frames.append(frame)
+    return pd.concat(frames, ignore_index=True)
+
+
+def write_convergence(robot: Robot, out_dir: str | Path) -> Path:
+    out_dir = Path(out_dir)
+    write_csv(convergence(robot), out_dir / "dt_convergence.csv")
+    write_json({"kind": "dt-convergence", "choices": list(CONVERGENCE_CHOICES), "dts": list(DTS),
+                "path": "paper (plan 45, elevation 45 deg, 0.8 m/s, 0.25 s)", "robot": robot.to_dict(),
+                "provenance": provenance()}, out_dir / "manifest.json")
+    return out_dir

@@ -1,0 +1,33 @@
+"""Figure 7: convergence with the sample interval dt: MuJoCo's error against its timestep, the
+``integrate`` variant's drift against dt (and Exudyn for comparison)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from study.figures._common import plt, save
+
+
+def make(results: Path, out: Path) -> dict:
+    table = pd.read_csv(results / "convergence" / "dt_convergence.csv", keep_default_na=False, na_values=[""])
+    table = table[table.status != "failed"]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    slopes = {}
+    for choice, group in table.groupby("choice", sort=False):
+        worst = group.groupby("dt").agg(theta=("max_abs_theta_error", "max"), omega=("max_abs_omega_error", "max"))
+        dt = worst.index.to_numpy()
+        for ax, column in zip(axes, ("theta", "omega")):
+            ax.loglog(1e3 * dt, np.maximum(worst[column], 1e-16), "o-", label=choice)
+        good = worst.theta > 1e-14
+        if good.sum() >= 2:
+            slopes[choice] = float(np.polyfit(np.log(dt[good]), np.log(worst.theta[good]), 1)[0])
+    axes[0].set_ylabel("max |Δθ| over chains (rad)")
+    axes[1].set_ylabel("max |Δω| over chains (rad/s)")
+    for ax in axes:
+        ax.set_xlabel("dt (ms)")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Error against the loop closure as the sample interval shrinks (paper's path)")
+    return {"paths": save(fig, out, "fig7_convergence"), "theta_slope": slopes}

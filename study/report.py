@@ -1,0 +1,264 @@
+"""``delta-study report``: the figures and ``report/report.md``, generated from what is in ``results/``.
+
+Every number in the report is computed here from the result files (sweep metrics, the paper-path data,
+the bench run, the convergence table); nothing is typed in. The claims table applies stated rules to
+those numbers; a claim whose data are missing says so instead of guessing.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from study.figures import make_all
+from study.io import atomic_path
+from study.paths import FIGURES, REPORT, RESULTS
+from study.provenance import provenance
+
+#: Thresholds of the verdicts (the accuracy the issues demand of each exact pipeline).
+EXACT_THETA = 1e-8  # rad
+EXACT_OMEGA = 1e-6  # rad/s
+PLATFORM_EXACT = 1e-9  # m
+DEVIATES_REL = 1e-3  # relative arm-rate error above which a chain 'deviates'
+
+DEFAULT_SIMPLIFIED = "simplified"
+PAPER_HYPOTHESIS = "simplified flarm=azimuth solver=lstsq"
+
+
+@dataclass
+class Claim:
+    claim: str
+    measurement: str
+    verdict: str
+
+
+def _fmt(x: float) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:.2e}"
+
+
+def _read_metrics(results: Path) -> pd.DataFrame:
+    return pd.read_csv(results / "sweep" / "metrics.csv", keep_default_na=False, na_values=[""])
+
+
+def _ok(metrics: pd.DataFrame, label: str) -> pd.DataFrame:
+    rows = metrics[metrics.label == label]
+    return rows[rows.status != "failed"]
+
+
+def _chain_plane_test(rows: pd.DataFrame) -> tuple[float, float]:
+    """On paths along a chain plane (plan = alpha_i or alpha_i + 180), the largest relative arm-rate error
+    of that chain, and the median relative error of the other chains on the same paths."""
+    own, others = [], []
+    for chain, alpha in zip((1, 2, 3), (30.0, 150.0, 270.0)):
+        on_plane = rows[rows.plan.isin([alpha, (alpha + 180.0) % 360.0])]
+        own += list(on_plane[on_plane.chain == chain].rel_max_omega_error)
+        others += list(on_plane[on_plane.chain != chain].rel_max_omega_error)
+    return (max(own) if own else float("nan"), float(np.median(others)) if others else float("nan"))
+
+
+def claims(metrics: pd.DataFrame, bench: dict | None) -> list[Claim]:
+    out: list[Claim] = []
+    labels = set(metrics.label)
+
+    typical = _ok(metrics, "exudyn")
+    if len(typical):
+        th, om = typical.max_abs_theta_error.max(), typical.max_abs_omega_error.max()
+        verdict = "confirmed" if th < EXACT_THETA and om < EXACT_OMEGA else "not confirmed"
+        out.append(Claim("The typical model (with connecting rods) and the loop closure coincide.",
+                         f"Exudyn, rods: max abs dtheta {_fmt(th)} rad, max abs domega {_fmt(om)} rad/s over "
+                         f"{len(typical) // 3} paths", verdict))
+
+    simplified = [l for l in sorted(labels) if l.startswith("simplified")]
+    if simplified:
+        parts, worst = [], 0.0
+        for label in simplified:
+            rows = _ok(metrics, label)
+            if len(rows):
+                e = rows.max_platform_error.max()
+                worst = max(worst, e)
+                parts.append(f"{label}: {_fmt(e)} m")
+        out.append(Claim("The simplified model drives the end effector correctly.",
+                         "max platform position error: " + "; ".join(parts),
+                         "confirmed" if worst < PLATFORM_EXACT else "not confirmed"))
+
+    faithful = _ok(metrics, DEFAULT_SIMPLIFIED)
+    if len(faithful):
+        om = faithful.max_abs_omega_error.max()
+        out.append(Claim("The simplified model gets the arm angular velocities wrong.",
+                         f"simplified as the paper states it (FLARM holds each forearm's spin about its own "
+                         f"axis): max abs domega {_fmt(om)} rad/s over {len(faithful) // 3} paths",
+                         "refuted for the stated model (it is exact)" if om < EXACT_OMEGA else "confirmed"))
+
+    hypothesis = _ok(metrics, PAPER_HYPOTHESIS)
+    if len(hypothesis):
+        own, others = _chain_plane_test(hypothesis)
+        out.append(Claim("The chain whose plane the path follows is driven correctly.",
+                         f"{PAPER_HYPOTHESIS}: on paths along a chain plane, that chain's largest relative "
+                         f"arm-rate error {_fmt(own)}; median of the other chains {_fmt(others)}",
+                         "reproduced" if own < DEVIATES_REL <= others else "not reproduced"))
+        at45 = hypothesis[(hypothesis.plan == 45.0) & (hypothesis.elevation == 45.0)]
+        if len(at45):
+            rel = at45.set_index("chain").rel_max_omega_error
+            out.append(Claim("On the paper's path the other chains deviate (paper Figures 6-7).",
+                             f"{PAPER_HYPOTHESIS}, plan 45, elevation 45: relative arm-rate error chain 1 "
+                             f"{_fmt(rel.get(1))}, chain 2 {_fmt(rel.get(2))}, chain 3 {_fmt(rel.get(3))}",
+                             "reproduced" if rel.get(2, 0) > DEVIATES_REL and rel.get(3, 0) > DEVIATES_REL
+                             else "not reproduced"))
+
+    singular = [l for l in labels if "orientation=euler313" in l]
+    for label in sorted(singular):
+        rows = _ok(metrics, label)
+        if len(rows):
+            om = rows.max_abs_omega_error.max()
+            out.append(Claim("The Jacobian's pattern (the paper's 3-1-3 platform angles) is a source of error.",
+                             f"{label}: the dependent Jacobian is rank-deficient at every sample; with a "
+                             f"minimum-norm solve max abs domega {_fmt(om)} rad/s",
+                             "refuted: singular, but harmless to the arm rates" if om < EXACT_OMEGA
+                             else "confirmed"))
+
+    if bench and "simplified" in bench and "exudyn" in bench:
+        s, e = bench["simplified"]["us_per_sample"], bench["exudyn"]["us_per_sample"]
+        out.append(Claim("The simplified model is cheaper than the typical one.",
+                         f"median {s:.1f} us/sample (simplified, our solver) vs {e:.1f} us/sample (Exudyn, "
+                         f"typical model): ratio {e / s:.2f}", "confirmed" if s < e else "not confirmed"))
+    return out
+
+
+def _table(frame: pd.DataFrame) -> str:
+    cols = list(frame.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for row in frame.itertuples(index=False):
+        lines.append("| " + " | ".join(str(v) for v in row) + " |")
+    return "\n".join(lines)
+
+
+def _table1(described: dict) -> str:
+    rows = []
+    for choice, info in described.items():
+        if "error" in info:
+            continue
+        if choice not in ("simplified", "exudyn", "exudyn:rods=false", "mujoco", "simplified:orientation=euler313,solver=lstsq"):
+            continue
+        joints = info.get("joints") or {}
+        constraints = info.get("constraints") or {}
+        rows.append({"model": choice, "bodies": info.get("bodies"), "coordinates": info.get("coordinates"),
+                     "revolute": joints.get("revolute"), "spherical": joints.get("spherical"),
+                     "constraint equations": sum(v for v in constraints.values() if isinstance(v, (int, float)))
+                     if constraints else None,
+                     "by category": ", ".join(f"{k} {v}" for k, v in constraints.items()),
+                     "dof": info.get("dof"), "redundant": info.get("redundant")})
+    paper = [{"model": "paper, typical", "bodies": 17, "coordinates": 102, "revolute": 15, "spherical": 12,
+              "constraint equations": 111, "by category": "(paper Table 1)", "dof": "", "redundant": ""},
+             {"model": "paper, simplified", "bodies": 11, "coordinates": 66, "revolute": 3, "spherical": 12,
+              "constraint equations": 63, "by category": "fixed 6, assumed (FLARM) 6; + 3 driving",
+              "dof": "", "redundant": ""}]
+    return _table(pd.DataFrame(paper + rows))
+
+
+def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
+    results, report_dir = Path(results), Path(report_dir)
+    figures = make_all(results, report_dir / "figures")
+    metrics = _read_metrics(results)
+    bench = json.loads((results / "bench.json").read_text()) if (results / "bench.json").exists() else None
+    described = json.loads((results / "paper" / "describe.json").read_text())
+    sweep_manifest = json.loads((results / "sweep" / "manifest.json").read_text())
+    comparison = pd.read_csv(results / "sweep" / "paper_comparison.csv") \
+        if (results / "sweep" / "paper_comparison.csv").stat().st_size > 1 else pd.DataFrame()
+    status = pd.read_csv(results / "paper" / "status.csv", keep_default_na=False)
+
+    summary = (metrics[metrics.status != "failed"].groupby(["label", "chain"])
+               .agg(paths=("plan", "size"), max_dtheta=("max_abs_theta_error", "max"),
+                    max_domega=("max_abs_omega_error", "max"), median_rel=("rel_max_omega_error", "median"),
+                    max_rel=("rel_max_omega_error", "max"), max_residual=("max_residual", "max"))
+               .reset_index())
+    failed = metrics[metrics.status == "failed"].groupby("label").size() // 3
+    for col in ("max_dtheta", "max_domega", "median_rel", "max_rel", "max_residual"):
+        summary[col] = summary[col].map(_fmt)
+
+    lines = ["# Can the simplified MBS model of the D3S-800 Delta robot be trusted?", "",
+             "_Generated by `make report` from the data in `results/`; do not edit by hand._", "",
+             "## The question", "",
+             "The paper builds a simplified, kinematically driven multibody model of the D3S-800 Delta robot "
+             "(11 bodies, 66 absolute coordinates with Euler angles, 63 constraints plus 3 driving "
+             "constraints, FLARM constraints in place of the connecting rods) and reports that it drives the "
+             "platform correctly but gets the arm angular velocities wrong, except on the chain whose plane "
+             "the path follows. We rebuild the comparison with independent tools and ask which formulation "
+             "choice produces that deviation.", "",
+             "## The models (Table 1, counted by the code)", "",
+             _table1(described), "",
+             "Counts for our models come from each pipeline's `describe` (the Jacobian's rank for the simplified "
+             "model, Exudyn's `ComputeSystemDegreeOfFreedom` for the typical model, MuJoCo's own model sizes).",
+             "", "## Methods", "",
+             f"Sweep: {sweep_manifest['n_cases']} cases (pipeline x variant x path); "
+             f"{sweep_manifest['options'].get('preset') or 'custom'} preset. Every path is a straight line "
+             "from home at 0.8 m/s for 0.25 s sampled every 1 ms; the deviation of each chain is measured "
+             "against the closed-form loop closure: max |dtheta| (rad), max |domega| (rad/s), and |domega| "
+             "relative to the chain's peak rate on that path.", "",
+             _table(summary), ""]
+    if len(failed):
+        lines += ["Failed or refused cases (recorded, not plotted): " +
+                  ", ".join(f"{label}: {n}" for label, n in failed.items()), ""]
+    refused = status[status.status == "failed"]
+    if len(refused):
+        lines += ["On the paper's path these choices were refused: " +
+                  "; ".join(f"`{r.choice}`: {r.message}" for r in refused.itertuples()), ""]
+
+    lines += ["## Figures", ""]
+    lines += _figure_sections(figures)
+    lines += ["## The paper's claims", "", _table(pd.DataFrame([c.__dict__ for c in claims(metrics, bench)])), ""]
+    if len(comparison):
+        worst = comparison.groupby(["variant", "chain"]).max_abs_omega_difference.max().reset_index()
+        worst["max_abs_omega_difference"] = worst.max_abs_omega_difference.map(_fmt)
+        lines += ["### The paper's own comparison: simplified against the typical model (Exudyn)", "",
+                  _table(worst), ""]
+    lines += ["## Provenance", "", "```json", json.dumps(provenance(), indent=2),
+              "```", "", f"Sweep manifest: `results/sweep/manifest.json` (code fingerprint "
+              f"{sweep_manifest.get('code_fingerprint')}, date {sweep_manifest['provenance']['date']})."]
+    path = report_dir / "report.md"
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _figure_sections(figures: dict) -> list[str]:
+    lines = []
+    for name, info in figures.items():
+        if "missing" in info:
+            lines += [f"- `{name}`: not drawn, its input is missing ({info['missing']}).", ""]
+            continue
+        png = Path(info["paths"][0]).name
+        lines += [f"![{name}](figures/{png})", "", _caption(name, info), ""]
+    return lines
+
+
+def _caption(name: str, info: dict) -> str:
+    if name == "fig1_robot":
+        return f"**Figure 1.** The D3S-800 at the start and end of the paper's path ({info['travel_m']:.3f} m)."
+    if name == "fig2_arm_rates":
+        worst = info["max_abs_omega_error"]
+        text = "; ".join(f"{k}: {_fmt(v)}" for k, v in worst.items())
+        return ("**Figure 2** (paper Figures 6-7). Arm rates on the paper's path; loop closure dashed. "
+                f"Max |domega| (rad/s): {text}.")
+    if name == "fig3_platform_rates":
+        text = "; ".join(f"{k}: {_fmt(v)} rad/s" for k, v in info["peak_rate"].items())
+        return ("**Figure 3** (paper Figure 5). Platform orientation-angle rates in the simplified model. "
+                f"Peak |rate|: {text}.")
+    if name == "fig4_sparsity":
+        text = "; ".join(f"{k}: {v['nonzeros']} nonzeros ({100 * v['density']:.1f} %)" for k, v in info["counts"].items())
+        return f"**Figure 4** (paper Figure 8). Sparsity of C_q: {text}."
+    if name == "fig5_deviation":
+        text = "; ".join(f"{k}: max {_fmt(v['max_abs_omega_error'])}, median {_fmt(v['median_abs_omega_error'])} rad/s"
+                         + (f", {v['failed_cases']} failed" if v["failed_cases"] else "")
+                         for k, v in info["summary"].items())
+        return f"**Figure 5.** Per-chain arm-rate deviation against plan angle at elevation 45 deg. {text}."
+    if name == "fig6_cost":
+        text = "; ".join(f"{k}: {v['us_per_sample']:.1f} us" for k, v in info["bench"].items())
+        return f"**Figure 6.** Median cost per sample in one bench run: {text}."
+    if name == "fig7_convergence":
+        text = "; ".join(f"{k}: slope {v:.2f}" for k, v in info["theta_slope"].items())
+        return f"**Figure 7.** Error against dt on the paper's path; log-log slope of max |dtheta|: {text}."
+    return f"**{name}.**"
