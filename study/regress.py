@@ -101,7 +101,7 @@ def compare(new: pd.DataFrame, old: pd.DataFrame) -> Comparison:
 
 
 def read_metrics(path: str | Path) -> pd.DataFrame:
-    frame = pd.read_csv(path, keep_default_na=False, na_values=[""])
+    frame = pd.read_csv(path, keep_default_na=False, na_values=[""], dtype={"message": str, "status": str})
     frame["message"] = frame["message"].fillna("")
     return frame
 

@@ -254,8 +254,9 @@ def sweep(cases: list[Case], robot: Robot, out_dir: str | Path, jobs: int = 1, s
         bar.update(done, failed)
     bar.close()
 
-    metrics = pd.concat([pd.read_csv(_cache_paths(out_dir, key)[0], keep_default_na=False,
-                                     na_values=[""]) for key in dict.fromkeys(keys)], ignore_index=True)
+    metrics = pd.concat([pd.read_csv(_cache_paths(out_dir, key)[0], keep_default_na=False, na_values=[""],
+                                     dtype={"message": str, "status": str}) for key in dict.fromkeys(keys)],
+                        ignore_index=True)
     metrics["message"] = metrics["message"].fillna("")
     labels = {pv: short_label(*pv) for pv in set(zip(metrics.pipeline, metrics.variant))}
     metrics.insert(0, "label", [labels[pv] for pv in zip(metrics.pipeline, metrics.variant)])

@@ -1,0 +1,91 @@
+"""Sweeps: metrics per case and chain, recorded failures, the cache (resume, no rework), parallel runs,
+atomic writes; and the regression comparison."""
+
+import pandas as pd
+import pytest
+
+from study import regress
+from study.errors import VariantError
+from study.io import atomic_path
+from study.sweep import PipelineChoice, build_cases, parse_range, sweep
+
+SHORT = dict(duration=0.02, dt=1e-3)
+
+
+def lc_cases(plans, elevations, **kw):
+    return build_cases([PipelineChoice.parse("loop-closure")], plans, elevations, **(SHORT | kw))
+
+
+def test_metrics_rows_cache_and_resume(robot, tmp_path):
+    cases = lc_cases([0.0, 45.0, 90.0], [0.0, 45.0])
+    first = sweep(cases, robot, tmp_path, progress=False)
+    assert (first.n_cases, first.n_run, first.n_cached) == (6, 6, 0)
+    table = pd.read_csv(tmp_path / "metrics.csv")
+    assert len(table) == 18 and set(table.chain) == {1, 2, 3}
+    assert (table.max_abs_omega_error == 0).all()  # the reference against itself
+    again = sweep(cases, robot, tmp_path, progress=False)
+    assert again.n_run == 0 and again.n_cached == 6
+    # an interrupted sweep: one case's cache entry is gone, only that case runs again
+    next((tmp_path / "cases").glob("*.metrics.csv")).unlink()
+    resumed = sweep(cases, robot, tmp_path, progress=False)
+    assert resumed.n_run == 1
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "metrics.csv").drop(columns=["us_per_sample"]),
+                                  table.drop(columns=["us_per_sample"]))
+    samples = pd.read_csv(tmp_path / "samples.csv.gz")
+    assert len(samples) == 6 * 21 * 3
+
+
+def test_failing_case_is_recorded_and_sweep_goes_on(robot, tmp_path):
+    cases = lc_cases([0.0], [-80.0, 0.0], duration=0.7)  # -80 deg leaves at 0.603 s
+    result = sweep(cases, robot, tmp_path, progress=False)
+    table = pd.read_csv(tmp_path / "metrics.csv", keep_default_na=False)
+    failed = table[table.status == "failed"]
+    assert result.n_failed == 1 and len(failed) == 3
+    assert "leaves the workspace" in failed.message.iloc[0]
+    assert (table[table.elevation == 0.0].status == "ok").all()
+
+
+def test_parallel_jobs_give_the_same_metrics(robot, tmp_path):
+    cases = lc_cases([0.0, 120.0], [30.0])
+    sweep(cases, robot, tmp_path / "serial", progress=False)
+    sweep(cases, robot, tmp_path / "parallel", jobs=2, progress=False)
+    a = pd.read_csv(tmp_path / "serial" / "metrics.csv").drop(columns=["us_per_sample", "setup_ms"])
+    b = pd.read_csv(tmp_path / "parallel" / "metrics.csv").drop(columns=["us_per_sample", "setup_ms"])
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_unknown_variant_is_refused_before_any_work(robot, tmp_path):
+    with pytest.raises(VariantError, match="no variant key 'foo'"):
+        build_cases([PipelineChoice.parse("loop-closure:foo=bar")], [0.0], [0.0])
+
+
+def test_range_parsing():
+    assert parse_range("0:355:5")[-1] == 355.0 and len(parse_range("0:355:5")) == 72
+    assert parse_range("0,20,45") == [0.0, 20.0, 45.0]
+    with pytest.raises(Exception):
+        parse_range("10:0:5")
+
+
+def test_atomic_write_leaves_nothing_on_error(tmp_path):
+    target = tmp_path / "table.csv"
+    with pytest.raises(RuntimeError):
+        with atomic_path(target) as tmp:
+            tmp.write_text("partial")
+            raise RuntimeError("interrupted")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_regression_flags_drift_missing_and_failed(robot, tmp_path):
+    sweep(lc_cases([0.0, 90.0], [45.0]), robot, tmp_path, progress=False)
+    base = regress.read_metrics(tmp_path / "metrics.csv")
+    assert regress.compare(base.copy(), base).ok
+    drifted = base.copy()
+    drifted.loc[0, "max_abs_omega_error"] = 1e-6  # far above the loop closure's 1e-11 rad/s tolerance
+    assert list(regress.compare(drifted, base).drifted.metric) == ["max_abs_omega_error"]
+    tiny = base.copy()
+    tiny.loc[0, "max_abs_omega_error"] = 1e-13  # roundoff-sized change: within tolerance
+    assert regress.compare(tiny, base).ok
+    assert len(regress.compare(base.iloc[1:], base).missing) == 1
+    failed = base.copy()
+    failed.loc[0, "status"] = "failed"
+    assert len(regress.compare(failed, base).failed) == 1
