@@ -13,7 +13,7 @@ setup: $(STAMP)
 # Re-install only when the project's metadata changes (editable install: code edits need no reinstall).
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,dask]'
 	touch $(STAMP)
 
 test: setup

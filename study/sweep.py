@@ -323,13 +323,17 @@ def _execute(todo: list[tuple[str, Case]], robot: Robot, jobs: int, scheduler: s
                 yield futures[future], future.result()
 
 
+#: Seconds to wait for a Dask scheduler before giving up with a one-line error.
+DASK_CONNECT_TIMEOUT_S = 10.0
+
+
 def _execute_dask(todo, robot, scheduler):
     try:
         from dask.distributed import Client, as_completed
     except ImportError:
         raise StudyError("--scheduler needs the optional extra: pip install 'delta-study[dask]'") from None
     try:
-        client = Client(scheduler, timeout="10s")
+        client = Client(scheduler, timeout=f"{DASK_CONNECT_TIMEOUT_S}s")
     except (OSError, TimeoutError) as exc:
         raise StudyError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     with client:

@@ -89,3 +89,24 @@ def test_regression_flags_drift_missing_and_failed(robot, tmp_path):
     failed = base.copy()
     failed.loc[0, "status"] = "failed"
     assert len(regress.compare(failed, base).failed) == 1
+
+
+def test_dask_scheduler_runs_the_same_cases(robot, tmp_path):
+    distributed = pytest.importorskip("distributed")  # installed by `make setup` (extra 'dask')
+    cases = lc_cases([0.0, 60.0], [20.0])
+    sweep(cases, robot, tmp_path / "local", progress=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        sweep(cases, robot, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+    a = pd.read_csv(tmp_path / "local" / "metrics.csv").drop(columns=["us_per_sample", "setup_ms"])
+    b = pd.read_csv(tmp_path / "dask" / "metrics.csv").drop(columns=["us_per_sample", "setup_ms"])
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_unreachable_scheduler_is_one_line_error(robot, tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    from study import sweep as sweep_module
+    from study.errors import StudyError
+    monkeypatch.setattr(sweep_module, "DASK_CONNECT_TIMEOUT_S", 1.0)
+    with pytest.raises(StudyError, match="cannot reach the Dask scheduler"):
+        sweep(lc_cases([0.0], [0.0]), robot, tmp_path, scheduler="tcp://127.0.0.1:1", progress=False)
