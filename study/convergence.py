@@ -4,8 +4,8 @@ closure moves as dt shrinks.
 Two questions of the study (Figure 7): the drift of the paper's 'direct' approach (simplified,
 ``position=integrate``: explicit integration of the solved velocities, no position correction; its
 position error should fall like dt), and the error of MuJoCo's native soft-constraint stepping against
-its timestep (the pipeline steps at the trajectory's dt, see models/mujoco/README.md). Exudyn's dt
-convergence is recorded beside them.
+its own timestep inside each 1 ms sample (see models/mujoco/README.md). Exudyn's convergence in the
+trajectory dt is recorded beside them.
 """
 
 from __future__ import annotations
@@ -22,8 +22,9 @@ from study.provenance import provenance
 from study.sweep import PipelineChoice
 from study.trajectory import straight_line
 
-CONVERGENCE_CHOICES = ("simplified:position=integrate", "mujoco", "exudyn")
-DTS = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)  # s
+CONVERGENCE_CHOICES = ("simplified:position=integrate", "exudyn")
+DTS = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)  # s: trajectory sample interval
+MUJOCO_TIMESTEPS = (1e-3, 5e-4, 2.5e-4, 1.25e-4)  # s: MuJoCo step inside the 1 ms sample (divisors of it)
 
 
 def convergence(robot: Robot, choices=CONVERGENCE_CHOICES, dts=DTS) -> pd.DataFrame:
@@ -53,10 +54,25 @@ def convergence(robot: Robot, choices=CONVERGENCE_CHOICES, dts=DTS) -> pd.DataFr
     return pd.concat(frames, ignore_index=True)
 
 
+def mujoco_timestep_convergence(robot: Robot, timesteps=MUJOCO_TIMESTEPS) -> pd.DataFrame:
+    """MuJoCo's native stepping on the paper's path (1 ms samples) as its own timestep shrinks, in the
+    columns of ``convergence`` (``dt`` holds the MuJoCo timestep)."""
+    from study.engines.mujoco_delta import timestep_convergence
+    table = timestep_convergence(robot, straight_line(robot), tuple(timesteps))
+    return pd.DataFrame({"choice": "mujoco (timestep)", "pipeline": "mujoco", "variant": "method=native",
+                         "dt": table.timestep, "chain": table.chain, "max_abs_theta_error": table.max_dtheta,
+                         "max_abs_omega_error": table.max_domega, "rel_max_omega_error": table.domega_relative,
+                         "peak_omega": table.peak_omega, "max_platform_error": table.max_platform_error,
+                         "max_residual": table.max_residual, "us_per_sample": table.us_per_sample,
+                         "status": "ok", "message": ""})
+
+
 def write_convergence(robot: Robot, out_dir: str | Path) -> Path:
     out_dir = Path(out_dir)
-    write_csv(convergence(robot), out_dir / "dt_convergence.csv")
+    table = pd.concat([convergence(robot), mujoco_timestep_convergence(robot)], ignore_index=True)
+    write_csv(table, out_dir / "dt_convergence.csv")
     write_json({"kind": "dt-convergence", "choices": list(CONVERGENCE_CHOICES), "dts": list(DTS),
+                "mujoco_timesteps": list(MUJOCO_TIMESTEPS),
                 "path": "paper (plan 45, elevation 45 deg, 0.8 m/s, 0.25 s)", "robot": robot.to_dict(),
                 "provenance": provenance()}, out_dir / "manifest.json")
     return out_dir
