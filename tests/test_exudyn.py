@@ -1,0 +1,150 @@
+"""Pipeline ``exudyn`` (issue 4): the typical Delta model in Exudyn against the loop-closure reference.
+
+Paths are short (0.05 s = 51 samples at dt = 1 ms) to keep the file fast; the paper's full path runs once.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from study.engines import exudyn_delta
+from study.engines.exudyn_delta import Options, initial_states
+from study.errors import SolverError
+from study.loop_closure import arm_rates, inverse_kinematics
+from study.pipelines import describe_pipeline, run_pipeline
+from study.trajectory import Trajectory, straight_line
+
+# Issue 4's acceptance thresholds at dt = 1 ms (measured: ~1e-10 rad and ~1e-10 rad/s at worst).
+THETA_TOL = 1e-8  # rad
+OMEGA_TOL = 1e-6  # rad/s
+
+PATHS = [(0, -30), (30, 0), (45, 45), (150, 80), (270, 20)]  # (plan, elevation) in deg
+
+
+def _reference(robot, trajectory):
+    theta = inverse_kinematics(robot, trajectory.position)
+    return theta, arm_rates(robot, trajectory.position, theta, trajectory.velocity)
+
+
+def _short(robot, plan_deg, elevation_deg, duration=0.05, dt=1e-3):
+    return straight_line(robot, plan=math.radians(plan_deg), elevation=math.radians(elevation_deg),
+                         duration=duration, dt=dt)
+
+
+@pytest.mark.parametrize("rods", ["true", "false"])
+@pytest.mark.parametrize("plan,elevation", PATHS)
+def test_matches_loop_closure_on_short_paths(robot, rods, plan, elevation):
+    trajectory = _short(robot, plan, elevation)
+    result = run_pipeline("exudyn", robot, trajectory, {"rods": rods})
+    theta, omega = _reference(robot, trajectory)
+    assert result.theta.shape == result.omega.shape == (trajectory.n, 3)
+    np.testing.assert_array_equal(result.t, trajectory.t)
+    assert np.max(np.abs(result.theta - theta)) < THETA_TOL
+    assert np.max(np.abs(result.omega - omega)) < OMEGA_TOL
+    # Realised platform = the prescription; loop-closure gap of Exudyn's bodies at roundoff level
+    # (Newton tolerance 1e-10 on residuals of order 1 m gives ~1e-13 m).
+    np.testing.assert_allclose(result.platform, trajectory.position, rtol=0, atol=1e-12)
+    assert result.residual.shape == (trajectory.n,)
+    assert np.all(result.residual < 1e-10)
+
+
+def test_paper_path_check_values(robot, paper_path):
+    result = run_pipeline("exudyn", robot, paper_path)
+    # Check values of the common brief, given to 4 decimals in deg and 6 decimals in rad/s.
+    np.testing.assert_allclose(np.degrees(result.theta[-1]), [-37.3024, -19.1356, -12.3278], atol=6e-5)
+    np.testing.assert_allclose(result.omega[0], [-2.324111, -1.315798, -0.946730], atol=6e-7)
+    theta, omega = _reference(robot, paper_path)
+    assert np.max(np.abs(result.theta - theta)) < THETA_TOL
+    assert np.max(np.abs(result.omega - omega)) < OMEGA_TOL
+    assert result.status == "ok" and result.setup_seconds > 0 and result.solve_seconds > 0
+    assert result.options == Options().__dict__
+    assert result.extra["omega_integrator"].shape == (paper_path.n, 3)
+
+
+def test_integrator_velocity_error_is_second_order_without_projection(robot):
+    """Generalized-alpha index 3: positions exact, velocities O(dt^2) -- the reason for the projection."""
+    errors = []
+    for dt in (2e-3, 1e-3):
+        trajectory = _short(robot, 45, 45, duration=0.1, dt=dt)
+        result = exudyn_delta.run(robot, trajectory, {"rods": "true"}, Options(velocity_projection=False))
+        theta, omega = _reference(robot, trajectory)
+        assert np.max(np.abs(result.theta - theta)) < THETA_TOL
+        errors.append(np.max(np.abs(result.omega - omega)))
+    # The error is well above roundoff and shrinks by 4 when dt halves (measured ratio 4.0).
+    assert errors[1] > 1e-8
+    assert 3.5 < errors[0] / errors[1] < 4.5
+
+
+def test_redundant_rods_need_the_singular_tolerant_solver(robot):
+    """The 18 redundant equations make the typical model's Jacobian singular; without rods it is regular
+    (the idle forearm spins carry their axial inertia), so no setting is needed there."""
+    trajectory = _short(robot, 45, 45, duration=0.01)
+    strict = Options(ignore_singular_jacobian=False)
+    with pytest.raises(SolverError, match="exudyn"):
+        exudyn_delta.run(robot, trajectory, {"rods": "true"}, strict)
+    result = exudyn_delta.run(robot, trajectory, {"rods": "false"}, strict)
+    theta, _ = _reference(robot, trajectory)
+    assert np.max(np.abs(result.theta - theta)) < THETA_TOL
+
+
+def test_solver_failure_is_one_line_and_exudyn_stays_quiet(robot, capfd):
+    trajectory = _short(robot, 45, 45, duration=0.01)
+    with pytest.raises(SolverError) as info:
+        exudyn_delta.run(robot, trajectory, {"rods": "true"}, Options(linear_solver="EXUdense"))
+    assert "\n" not in str(info.value)
+    with pytest.raises(SolverError, match="unknown Exudyn linear solver"):
+        exudyn_delta.run(robot, trajectory, {"rods": "true"}, Options(linear_solver="Magic"))
+    exudyn_delta.run(robot, trajectory, {"rods": "true"})
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
+@pytest.mark.parametrize("rods,bodies,revolute,dof,redundant,mobility", [
+    ("true", 17, 15, 0, 18, 3),   # paper Table 1 (typical): 17 bodies, 15 revolute, 12 spherical
+    ("false", 11, 3, 6, 0, 9),    # without rods: 6 idle forearm spins remain
+])
+def test_describe_counts(robot, rods, bodies, revolute, dof, redundant, mobility):
+    info = describe_pipeline("exudyn", robot, {"rods": rods})
+    assert info["bodies"] == bodies
+    assert info["joints"] == {"revolute": revolute, "spherical": 12}
+    assert info["dof"] == dof and info["redundant"] == redundant and info["mobility"] == mobility
+    # Gruebler-Kutzbach with Exudyn's counts: coordinates - equations + redundant = dof.
+    assert info["coordinates"] == 7 * (bodies - 1)
+    assert info["coordinates"] - sum(info["constraints"].values()) + info["redundant"] == info["dof"]
+    assert info["constraints"]["revolute"] == 5 * revolute and info["constraints"]["spherical"] == 36
+
+
+def test_initial_velocities_match_finite_differences(robot):
+    """The analytic body velocities of the initial state against central differences of the poses."""
+    trajectory = _short(robot, 150, 30)
+    P, v = trajectory.position[0] + np.array([0.01, -0.02, 0.03]), trajectory.velocity[0]
+    h = 1e-6
+    states = initial_states(robot, P, v, rods=True)
+    ahead = initial_states(robot, P + h * v, v, rods=True)
+    behind = initial_states(robot, P - h * v, v, rods=True)
+    for name, state in states.items():
+        velocity = (ahead[name].position - behind[name].position) / (2 * h)
+        rotation_rate = (ahead[name].rotation - behind[name].rotation) / (2 * h)
+        spin = rotation_rate @ state.rotation.T  # skew(omega)
+        omega = np.array([spin[2, 1], spin[0, 2], spin[1, 0]])
+        # central differences: O(h^2) truncation plus roundoff eps/h ~ 1e-10
+        np.testing.assert_allclose(state.velocity, velocity, rtol=0, atol=1e-8, err_msg=name)
+        np.testing.assert_allclose(state.angular_velocity, omega, rtol=0, atol=1e-8, err_msg=name)
+        np.testing.assert_allclose(state.rotation.T @ state.rotation, np.eye(3), rtol=0, atol=1e-14)
+
+
+def test_hermite_prescription_is_exact_at_samples_and_its_rate_is_the_derivative():
+    """The platform offsets Exudyn evaluates: the path at every t_k, and a rate matching differences."""
+    t = np.linspace(0.0, 0.1, 11)
+    position = np.stack([np.sin(7 * t), t**3, np.cos(3 * t)], axis=1)
+    velocity = np.stack([7 * np.cos(7 * t), 3 * t**2, -3 * np.sin(3 * t)], axis=1)
+    path = exudyn_delta._HermitePath(Trajectory(t, position, velocity, np.zeros_like(position)), position[0])
+    for k, t_k in enumerate(t):
+        for axis in range(3):
+            assert path.offset(t_k, axis) == pytest.approx(position[k, axis] - position[0, axis], abs=1e-15)
+            assert path.offset_rate(t_k, axis) == pytest.approx(velocity[k, axis], abs=1e-12)
+    h = 1e-7  # central difference inside a segment: truncation ~h^2 |p'''| ~ 1e-12, roundoff ~1e-9
+    for t_mid in (0.0333, 0.0571, 0.0999):
+        difference = (path.offset(t_mid + h, 0) - path.offset(t_mid - h, 0)) / (2 * h)
+        assert path.offset_rate(t_mid, 0) == pytest.approx(difference, abs=1e-8)
