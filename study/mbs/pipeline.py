@@ -1,0 +1,132 @@
+"""Pipeline ``simplified``: the paper's simplified absolute-coordinate MBS model (sections 4-8), solved by
+our own kinematic solver (``study.mbs.solver``). Model and variants: ``study/mbs/README.md``."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from study.mbs import model as mbs
+from study.mbs.solver import Options, solve_trajectory, svd_rank
+from study.params import Robot
+from study.pipelines import resolve_variant
+from study.result import PipelineResult, variant_label
+from study.trajectory import Trajectory
+
+NAME = "simplified"
+
+VARIANTS: dict[str, tuple[str, ...]] = {
+    "orientation": mbs.ORIENTATIONS,
+    "flarm": mbs.FLARMS,
+    "position": ("newton", "integrate"),
+    "solver": ("lu", "lstsq"),
+}
+
+PLATFORM_ANGLES = slice(6 * mbs.PLATFORM + 3, 6 * mbs.PLATFORM + 6)
+
+
+def _model(robot: Robot, variant: dict, P0: np.ndarray | None = None) -> mbs.Model:
+    """The model of ``variant`` (missing keys take their defaults; unknown keys or values: VariantError)."""
+    variant = resolve_variant(NAME, variant)
+    return mbs.build_model(robot, variant["orientation"], variant["flarm"], P0)
+
+
+def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options = Options()) -> PipelineResult:
+    """Positions and velocities of the 66 coordinates along ``trajectory``; theta, omega from the arms.
+
+    Extra series: ``platform_angles`` and ``platform_angle_rates`` (n, 3) (rad, rad/s: the platform's three
+    orientation coordinates, the paper's Figure 5), ``iterations`` (n,) Newton iterations per sample, and
+    under lstsq ``linear_residual`` (n,) max |C_qd qdot_d + C_qi v|.
+
+    Status: ``ok``; ``rank-deficient`` (lstsq, C_qd rank < 63 somewhere, the system consistent);
+    ``inconsistent`` (lstsq, a least-squares residual above ``inconsistent_tol``); ``not-converged``.
+    Under lu a singular C_qd or a failed Newton raises SolverError instead.
+    """
+    start = time.perf_counter()
+    model = _model(robot, variant, trajectory.position[0])
+    setup = time.perf_counter() - start
+    label = variant_label(variant)
+    remedies = ["solver=lstsq records the rank-deficient system"]
+    if variant["orientation"] == "euler313":
+        remedies.append("orientation=hybrid removes the platform's 3-1-3 singularity")
+    if variant["flarm"] == "azimuth":
+        remedies.append("flarm=azimuth leaves the forearm spins free (flarm=spin holds them)")
+    solution = solve_trajectory(model, trajectory, options, solver=variant["solver"],
+                                position=variant["position"], label=label, hint="; ".join(remedies))
+    start = time.perf_counter()
+    theta, omega = mbs.arm_angles(model, solution.q, solution.qdot)
+    seconds = solution.seconds + (time.perf_counter() - start)
+
+    full = int(len(mbs.DEPENDENT))
+    status, notes = "ok", []
+    if np.any(solution.rank < full):
+        status = "rank-deficient"
+        notes.append(f"C_qd rank {solution.rank.min()} of {full} (cond up to {np.max(solution.cond):.3g}); "
+                     "minimum-norm least squares")
+    if solution.linear_residual is not None:
+        worst_linear = float(np.max(solution.linear_residual))
+        # under integrate the position residual is the drift (reported below), not an inconsistency
+        worst_position = float(np.max(solution.residual)) if variant["position"] == "newton" else 0.0
+        if max(worst_linear, worst_position) > options.inconsistent_tol:
+            status = "inconsistent"
+            positions = f"{worst_position:.3g} (positions) and " if variant["position"] == "newton" else ""
+            notes.append(f"least-squares residual up to {positions}{worst_linear:.3g} (velocities)")
+    if not np.all(solution.converged):
+        if status == "ok":
+            status = "not-converged"
+        notes.append(f"Newton stopped without convergence at {int(np.sum(~solution.converged))} of "
+                     f"{trajectory.n} samples (max_iterations {options.max_iterations})")
+    if variant["position"] == "integrate":
+        notes.append(f"explicit integration, no position correction: drift up to "
+                     f"{float(np.max(solution.residual)):.3g}")
+    extra = {"platform_angles": solution.q[:, PLATFORM_ANGLES].copy(),
+             "platform_angle_rates": solution.qdot[:, PLATFORM_ANGLES].copy(),
+             "iterations": solution.iterations.copy()}
+    if solution.linear_residual is not None:
+        extra["linear_residual"] = solution.linear_residual
+    return PipelineResult(NAME, dict(variant), trajectory.t, theta, omega,
+                          solution.q[:, mbs.INDEPENDENT].copy(), solution.residual, cond=solution.cond,
+                          rank=solution.rank, status=status, message="; ".join(notes), setup_seconds=setup,
+                          solve_seconds=seconds, options=options.to_dict(), extra=extra)
+
+
+def describe(robot: Robot, variant: dict, options: Options = Options()) -> dict:
+    """The model's own counts (the paper's Table 1), ranks from the SVD of C_q at home."""
+    model = _model(robot, variant)
+    C_q = mbs.full_jacobian(model, model.q0)
+    n_rows = mbs.N_CONSTRAINTS
+    rank, _ = svd_rank(C_q[:n_rows], options.rank_rtol)
+    rank_qd, cond_qd = svd_rank(C_q[:n_rows][:, mbs.DEPENDENT], options.rank_rtol)
+    rank_all, _ = svd_rank(C_q, options.rank_rtol)
+    counts = model.constraint_counts
+    return {
+        "pipeline": NAME,
+        "bodies": mbs.N_BODIES,
+        "coordinates": mbs.N_COORDINATES,
+        "joints": dict(model.joints),
+        "constraints": counts,
+        "constraint_rows": int(sum(counts.values())),
+        "dof": mbs.N_COORDINATES - rank,
+        "redundant": n_rows - rank,
+        "rank_C_q_without_driving": rank,
+        "rank_C_q": rank_all,
+        "rank_C_qd": rank_qd,
+        "cond_C_qd": cond_qd,
+        "sequences": {"ground": model.sequences[0], "arms": model.sequences[1],
+                      "forearms": model.sequences[4], "platform": model.sequences[mbs.PLATFORM]},
+        "note": "counts from the model; ranks from the SVD of C_q at home "
+                f"(singular values below {options.rank_rtol:g} s_max count as zero)",
+    }
+
+
+def jacobian_sparsity(robot: Robot, variant: dict, structural: bool = True) -> np.ndarray:
+    """Non-zero pattern of the 66 x 66 C_q (rows in the paper's order, columns in the order of q), bool.
+
+    ``structural=True``: every entry the assembly writes (the paper's Figure 8); ``False``: entries that
+    are non-zero at home.
+    """
+    model = _model(robot, variant)
+    if structural:
+        return mbs.structural_pattern(model)
+    return mbs.full_jacobian(model, model.q0) != 0.0

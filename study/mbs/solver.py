@@ -1,0 +1,341 @@
+"""Kinematic analysis of the driven model along a trajectory: positions by Newton-Raphson on C(q, t) = 0,
+velocities from C_qd qdot_d = -C_qi qdot_i (paper section 7), with LU or rank-revealing least squares.
+
+Per sample k (``position="newton"``):
+
+1. predictor q = q_{k-1} + dt qdot_{k-1} (the issue's start value; its error is O(dt^2)), with the
+   independent coordinates set to the driving values, q_i = P(t_k) (C_in solved exactly);
+2. modified Newton on the 63 non-driving rows in the 63 dependent coordinates, reusing the previous
+   sample's factorization of C_qd: since the predictor is O(dt^2) accurate and C_qd changes by O(dt)
+   between samples, each frozen-Jacobian iteration contracts the error by a factor O(dt) (Dennis &
+   Schnabel, *Numerical Methods for Unconstrained Optimization*, sec. 5.4); the factorization is renewed
+   at the current q when a step is not ``min_contraction`` times shorter than the previous one or after
+   ``max_frozen_iterations``;
+3. C_q assembled once at the converged q, C_qd factorized once; that factorization gives the velocity
+   solve qdot_d = C_qd^-1 (-C_qi v) (C_t = 0 for the non-driving rows: none depends on t) and is the
+   frozen Jacobian of the next sample.
+
+``position="integrate"`` is the paper's 'direct' approach: only step 3, and q_{k+1} = q_k + dt qdot_k for
+all 66 coordinates, with no position correction (the drift shows in the residual).
+
+Linear solvers: ``lu`` is LAPACK dgetrf/dgetrs (scipy.linalg.lapack) with the 1-norm condition estimate
+dgecon from the same factors (Higham, *Accuracy and Stability of Numerical Algorithms*, ch. 15); it refuses
+(SolverError, "singular") when a pivot is exactly zero or the estimate exceeds ``max_cond``, and only
+then computes the SVD to report the rank. ``lstsq`` is the minimum-norm least-squares solution from the
+SVD (numerical rank: singular values above ``rank_rtol`` * s_max), recording rank, 2-norm cond and the
+linear residual; a rank-deficient or inconsistent system is recorded, not raised.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+from study.errors import SolverError
+from study.mbs.model import DEPENDENT, INDEPENDENT, PLATFORM_POSITION, Model, constraints, evaluate
+from study.trajectory import Trajectory
+
+SOLVERS = ("lu", "lstsq")
+POSITIONS = ("newton", "integrate")
+
+
+@dataclass(frozen=True)
+class Options:
+    """Every tolerance and limit of the solver (written into the run's options).
+
+    Attributes
+    ----------
+    tol_residual : float
+        Newton converged when max |C| over the 63 non-driving rows is below this (m for the point rows,
+        rad for angle rows; dot-product rows are dimensionless). 1e-11: a position error of 1e-11 m on
+        arms of 0.37 m is a few 1e-11 rad in theta (measured: at most 5.5e-11 rad and 1.5e-10 rad/s on
+        32 paths), 20 x inside the issue's 1e-9 rad; 1e-12 costs a third Newton step on most samples.
+    tol_estimate : float
+        Newton also stops when the contraction estimate of the remaining coordinate error,
+        rho / (1 - rho) |dq| with rho the ratio of successive steps, is below this (m or rad); the residual
+        at the accepted q is checked against tol_residual all the same (and Newton continues if it is not
+        met). 3e-11: with C_q entries of order the body half-lengths (0.2-0.5 m) this leaves a residual of
+        ~1e-11 at most.
+    tol_step : float
+        Newton also stops when max |dq| of a step is below this (a least-squares stationary point of an
+        inconsistent system under ``lstsq``; under ``lu`` it is then a failure if the residual is not met).
+    max_iterations : int
+        Newton iterations per sample before giving up.
+    max_frozen_iterations : int
+        Iterations with one factorization of C_qd before it is renewed (lu; lstsq renews it every step).
+    min_contraction : float
+        Renew the factorization when a Newton step is not at least this factor shorter than the previous
+        one (the step, not the residual: under lstsq the residual of an inconsistent system levels off at
+        its least-squares value while the steps still shrink).
+    max_cond : float
+        LU refuses a C_qd whose 1-norm condition estimate exceeds this: beyond 1e12 fewer than 4 of the 16
+        digits survive the solve, and the issue's 1e-8 rad/s cannot be met.
+    rank_rtol : float
+        Singular values below rank_rtol * s_max count as zero (lstsq, and the rank reported on refusal);
+        the exact singularities of this model give s_min / s_max ~ 1e-17.
+    init_tolerance : float
+        The loop-closure assembly must satisfy max |C| below this before the first solve.
+    inconsistent_tol : float
+        Under lstsq, a converged position residual or linear residual above this marks the sample
+        inconsistent.
+    """
+
+    tol_residual: float = 1e-11
+    tol_estimate: float = 3e-11
+    tol_step: float = 1e-13
+    max_iterations: int = 30
+    max_frozen_iterations: int = 4
+    min_contraction: float = 0.1
+    max_cond: float = 1e12
+    rank_rtol: float = 1e-12
+    init_tolerance: float = 1e-9
+    inconsistent_tol: float = 1e-9
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def max_abs(x: np.ndarray) -> float:
+    """max |x_i| of a vector in one LAPACK call (dlange 'M'), cheaper than abs + max at this size."""
+    return lapack.dlange("M", x[:, None])
+
+
+def svd_rank(matrix: np.ndarray, rtol: float) -> tuple[int, float]:
+    """Numerical rank (singular values above rtol * s_max) and 2-norm condition number (inf if s_min = 0)."""
+    s = np.linalg.svd(matrix, compute_uv=False)
+    rank = int(np.sum(s > rtol * s[0]))
+    return rank, (float(s[0] / s[-1]) if s[-1] > 0 else math.inf)
+
+
+class LUFactor:
+    """Dense LU of C_qd (LAPACK dgetrf), refusing singular matrices.
+
+    Attributes
+    ----------
+    cond : float
+        1-norm condition estimate 1 / rcond from dgecon.
+    rank : int
+        n (the factorization exists only for a matrix accepted as non-singular).
+    """
+
+    def __init__(self, C_qd: np.ndarray, options: Options, context: tuple[float, str, str]):
+        """Factorize C_qd; ``context`` = (t in s, variant text, hint) for the refusal message."""
+        lu, piv, info = lapack.dgetrf(C_qd)
+        if info == 0:
+            rcond = lapack.dgecon(lu, lapack.dlange("1", C_qd), norm="1")[0]
+            cond = 1.0 / rcond if rcond > 0 else math.inf
+        else:
+            cond = math.inf
+        if info != 0 or cond > options.max_cond:
+            rank, cond2 = svd_rank(C_qd, options.rank_rtol)
+            t, label, hint = context
+            raise SolverError(
+                f"singular dependent Jacobian C_qd at t = {t:.4f} s{label}: rank {rank} of {C_qd.shape[0]}, "
+                f"cond {cond2:.3g} (LU refuses cond > {options.max_cond:.0e}){hint}")
+        self.lu, self.piv = lu, piv
+        self.cond = cond
+        self.rank = C_qd.shape[0]
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return lapack.dgetrs(self.lu, self.piv, b)[0]
+
+
+class SVDFactor:
+    """Minimum-norm least squares through the SVD of C_qd: x = V_r S_r^-1 U_r^T b.
+
+    Attributes
+    ----------
+    cond : float
+        s_max / s_min (2-norm; inf for an exactly singular matrix).
+    rank : int
+        Singular values above rank_rtol * s_max.
+    """
+
+    def __init__(self, C_qd: np.ndarray, options: Options, context: tuple[float, str, str]):
+        U, s, Vt = np.linalg.svd(C_qd)
+        r = int(np.sum(s > options.rank_rtol * s[0]))
+        self.matrix = np.array(C_qd)
+        self.U, self.s, self.Vt, self.rank = U[:, :r], s[:r], Vt[:r], r
+        self.cond = float(s[0] / s[-1]) if s[-1] > 0 else math.inf
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return self.Vt.T @ ((self.U.T @ b) / self.s)
+
+    def residual(self, x: np.ndarray, b: np.ndarray) -> float:
+        """max |C_qd x - b| of a solution (the part of b outside the range of C_qd)."""
+        return float(np.max(np.abs(self.matrix @ x - b)))
+
+
+@dataclass
+class TrajectorySolution:
+    """Coordinates and diagnostics along a trajectory (SciPy-style result object).
+
+    Attributes
+    ----------
+    q, qdot : ndarray, shape (n, 66)
+        Coordinates (m, rad) and their rates.
+    residual : ndarray, shape (n,)
+        max |C| over the 63 non-driving rows at the solution (m / rad / dimensionless by row).
+    cond, rank : ndarray, shape (n,)
+        Of C_qd at the solution (LU: 1-norm estimate; lstsq: 2-norm from the SVD).
+    linear_residual : ndarray, shape (n,) or None
+        lstsq: max |C_qd qdot_d + C_qi v|.
+    iterations, factorizations : ndarray of int, shape (n,)
+        Newton iterations and factorizations of C_qd per sample.
+    converged : ndarray of bool, shape (n,)
+        Newton met tol_residual (always True for ``integrate``).
+    seconds : float
+        Wall time of the per-sample loop.
+    """
+
+    q: np.ndarray
+    qdot: np.ndarray
+    residual: np.ndarray
+    cond: np.ndarray
+    rank: np.ndarray
+    linear_residual: np.ndarray | None
+    iterations: np.ndarray
+    factorizations: np.ndarray
+    converged: np.ndarray
+    seconds: float
+
+
+def solve_trajectory(model: Model, trajectory: Trajectory, options: Options = Options(),
+                     solver: str = "lu", position: str = "newton", label: str = "",
+                     hint: str = "") -> TrajectorySolution:
+    """Positions and velocities of all 66 coordinates at every sample of ``trajectory``.
+
+    The model must have been built at the trajectory's first sample (``build_model(..., P0=...)``): its
+    q0 is the loop-closure assembly there and is checked to satisfy C = 0.
+
+    Raises
+    ------
+    SolverError
+        LU on a singular C_qd ("singular"), Newton not converging under LU, or a bad initial assembly.
+    """
+    if solver not in SOLVERS:
+        raise ValueError(f"unknown solver {solver!r}")
+    if position not in POSITIONS:
+        raise ValueError(f"unknown position method {position!r}")
+    Factor = LUFactor if solver == "lu" else SVDFactor
+    suffix = f" ({label})" if label else ""
+    n = trajectory.n
+    t_all, P_all, v_all = trajectory.t, trajectory.position, trajectory.velocity
+    q_hist = np.empty((n, len(model.q0)))
+    qdot_hist = np.empty_like(q_hist)
+    scalars: list[tuple] = []  # per sample: residual, cond, rank, iterations, factorizations
+    linear_residual = np.empty(n) if solver == "lstsq" else None
+    converged = np.ones(n, dtype=bool)
+    data = model.create_data()
+
+    start = time.perf_counter()
+    q = model.q0.copy()
+    initial = float(np.max(np.abs(constraints(model, q))))
+    if not initial <= options.init_tolerance:
+        raise SolverError(f"the loop-closure assembly violates the constraints by {initial:.3g} "
+                          f"(> {options.init_tolerance:g}){suffix}")
+    if not np.allclose(q[INDEPENDENT], P_all[0], rtol=0.0, atol=options.init_tolerance):
+        raise SolverError("the model was not assembled at the trajectory's first sample")
+    qdot = np.zeros_like(q)
+    factor = None
+    newton = position == "newton"
+    tol = options.tol_residual
+    dts = np.diff(t_all, prepend=t_all[0]).tolist()
+    counts = [0, 0]  # Newton iterations, factorizations of the current sample
+    hint_text = f"; {hint}" if hint else ""
+    for k in range(n):
+        context = (t_all[k], suffix, hint_text)
+        counts[0] = counts[1] = 0
+        if k > 0:
+            q = q + dts[k] * qdot
+        ok = True
+        if newton:
+            q[PLATFORM_POSITION] = P_all[k]
+            if factor is None:
+                evaluate(model, data, q)
+                factor = Factor(data.C_qd, options, context)
+                counts[1] += 1
+            factor, ok = _newton(model, data, q, factor, Factor, options, context, counts)
+        for attempt in range(2):
+            C = evaluate(model, data, q)
+            factor = Factor(data.C_qd, options, context)
+            counts[1] += 1
+            r = max_abs(C)
+            if not newton or not ok or r <= tol or attempt == 1:
+                break
+            # accepted on the contraction estimate but the residual is not met: go on from the fresh factors
+            factor, ok = _newton(model, data, q, factor, Factor, options, context, counts)
+        if newton and not (ok and (r <= tol or solver == "lstsq")):
+            converged[k] = False
+            if solver == "lu":
+                raise SolverError(f"Newton-Raphson did not converge at t = {t_all[k]:.4f} s: max |C| = {r:.3g} "
+                                  f"after {counts[0]} iterations (tol {tol:g}){suffix}")
+        v = v_all[k]
+        rhs = data.C_qi @ -v
+        qdot = qdot_hist[k]
+        qdot[DEPENDENT] = factor.solve(rhs)
+        qdot[PLATFORM_POSITION] = v
+        q_hist[k] = q
+        scalars.append((r, factor.cond, factor.rank, counts[0], counts[1]))
+        if linear_residual is not None:
+            linear_residual[k] = factor.residual(qdot[DEPENDENT], rhs)
+    seconds = time.perf_counter() - start
+    residual, cond, rank, iterations, factorizations = (np.array(column) for column in zip(*scalars))
+    return TrajectorySolution(q_hist, qdot_hist, residual, cond, rank, linear_residual, iterations,
+                              factorizations, converged, seconds)
+
+
+def _newton(model: Model, data, q: np.ndarray, factor, Factor, options: Options, context: tuple,
+            counts: list[int]):
+    """Modified Newton-Raphson on the 63 non-driving rows, updating ``q[DEPENDENT]`` in place.
+
+    Stops when max |C| <= tol_residual, or when the contraction estimate says the next correction is
+    below it: with rho = |dq_j| / |dq_(j-1)| the remaining error is about rho / (1 - rho) |dq_j|
+    (Hairer & Wanner, *Solving ODEs II*, sec. IV.8), which saves the evaluation after the last step (the
+    caller evaluates C and C_q at the result anyway and checks the residual). Under lstsq it also stops
+    at a least-squares stationary point: a step below tol_step taken with a fresh factorization.
+
+    Returns
+    -------
+    factor
+        The factorization in use at the end (renewed ones replace the one passed in).
+    ok : bool
+        Converged (residual, estimate, or stationary point).
+    """
+    tol = options.tol_residual
+    # Under lstsq every step after the first takes a fresh SVD (Gauss-Newton): with a frozen
+    # pseudo-inverse the iteration converges to J_old^+ C(q) = 0, not to the least-squares point
+    # J(q)^T C(q) = 0 of an inconsistent system.
+    frozen_limit = options.max_frozen_iterations if Factor is LUFactor else 1
+    s_prev, frozen = math.inf, 0  # previous step size, steps taken with the current factorization
+    for it in range(options.max_iterations + 1):
+        C = constraints(model, q)
+        if max_abs(C) <= tol:
+            return factor, True
+        if it == options.max_iterations:
+            return factor, False
+        step = factor.solve(C)
+        s = max_abs(step)
+        if frozen >= frozen_limit or (frozen > 0 and s > options.min_contraction * s_prev):
+            # the frozen factorization contracts too slowly: renew it at the current q
+            evaluate(model, data, q)
+            factor = Factor(data.C_qd, options, context)
+            counts[1] += 1
+            frozen = 0
+            step = factor.solve(C)
+            s = max_abs(step)
+        q[DEPENDENT] -= step
+        counts[0] += 1
+        frozen += 1
+        if s <= options.tol_step and frozen == 1:
+            return factor, True  # a negligible step with fresh factors: (least-squares) stationary point
+        if s_prev < math.inf:  # a contraction estimate needs two steps
+            rho = s / s_prev
+            if rho < 0.5 and rho / (1.0 - rho) * s <= options.tol_estimate:
+                return factor, True
+        s_prev = s
+    return factor, False
