@@ -212,6 +212,8 @@ def cmd_sweep(args) -> int:
 
     robot = load_robot(args.robot)
     if args.preset:
+        if args.pipeline or args.variant:
+            raise StudyError("--preset fixes the pipelines and variants; drop --pipeline/--variant or the preset")
         cases = sw.PRESETS[args.preset].cases()
     else:
         names = args.pipeline or list(sw.STUDY_CHOICES)

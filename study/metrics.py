@@ -13,7 +13,7 @@ import pandas as pd
 from study.result import PipelineResult
 
 METRIC_COLUMNS = ("max_abs_theta_error", "max_abs_omega_error", "rms_omega_error", "rel_max_omega_error",
-                  "peak_omega", "max_platform_error", "max_residual")
+                  "peak_omega", "max_platform_error", "max_platform_angle", "max_residual")
 
 
 def chain_metrics(result: PipelineResult, reference: PipelineResult) -> pd.DataFrame:
@@ -31,6 +31,10 @@ def chain_metrics(result: PipelineResult, reference: PipelineResult) -> pd.DataF
     d_omega = np.abs(result.omega - reference.omega)
     peak = np.max(np.abs(reference.omega), axis=0)
     platform_error = np.max(np.linalg.norm(result.platform - reference.platform, axis=1))
+    # The platform should keep its orientation (paper section 9). Pipelines that report the platform's
+    # orientation coordinates (all zero at home) give its largest |angle|; NaN where none is reported.
+    angles = result.extra.get("platform_angles")
+    platform_angle = float(np.max(np.abs(angles))) if angles is not None else np.nan
     residual = np.nanmax(result.residual) if np.isfinite(result.residual).any() else np.nan
     with np.errstate(invalid="ignore", divide="ignore"):
         frame = pd.DataFrame({
@@ -41,6 +45,7 @@ def chain_metrics(result: PipelineResult, reference: PipelineResult) -> pd.DataF
             "rel_max_omega_error": np.max(d_omega, axis=0) / peak,
             "peak_omega": peak,
             "max_platform_error": platform_error,
+            "max_platform_angle": platform_angle,
             "max_residual": residual,
         })
     return frame

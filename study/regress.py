@@ -28,7 +28,7 @@ import pandas as pd
 
 KEY_COLUMNS = ("pipeline", "variant", "plan", "elevation", "speed", "duration", "dt", "chain")
 COMPARED = ("max_abs_theta_error", "max_abs_omega_error", "rms_omega_error", "rel_max_omega_error",
-            "max_platform_error", "max_residual")
+            "max_platform_error", "max_platform_angle", "max_residual")
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,8 @@ class Tolerance:
 def _exact(theta: float, omega: float, residual: float) -> dict[str, Tolerance]:
     return {"max_abs_theta_error": Tolerance(theta, 0.0), "max_abs_omega_error": Tolerance(omega, 0.0),
             "rms_omega_error": Tolerance(omega, 0.0), "rel_max_omega_error": Tolerance(omega, 0.0),
-            "max_platform_error": Tolerance(theta, 0.0), "max_residual": Tolerance(residual, 0.0)}
+            "max_platform_error": Tolerance(theta, 0.0), "max_platform_angle": Tolerance(theta, 0.0),
+            "max_residual": Tolerance(residual, 0.0)}
 
 
 def _relative(rtol: float, atol: float) -> dict[str, Tolerance]:

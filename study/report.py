@@ -74,16 +74,24 @@ def claims(metrics: pd.DataFrame, bench: dict | None) -> list[Claim]:
 
     simplified = [l for l in sorted(labels) if l.startswith("simplified")]
     if simplified:
-        parts, worst = [], 0.0
+        parts, worst_position, worst_angle = [], 0.0, 0.0
         for label in simplified:
             rows = _ok(metrics, label)
             if len(rows):
-                e = rows.max_platform_error.max()
-                worst = max(worst, e)
-                parts.append(f"{label}: {_fmt(e)} m")
-        out.append(Claim("The simplified model drives the end effector correctly.",
-                         "max platform position error: " + "; ".join(parts),
-                         "confirmed" if worst < PLATFORM_EXACT else "not confirmed"))
+                e, a = rows.max_platform_error.max(), rows.max_platform_angle.max()
+                worst_position, worst_angle = max(worst_position, e), max(worst_angle, a)
+                parts.append(f"{label}: position {_fmt(e)} m, orientation {_fmt(a)} rad")
+        tilting = [label for label in simplified
+                   if _ok(metrics, label).max_platform_angle.max() >= EXACT_THETA]
+        if worst_position >= PLATFORM_EXACT:
+            verdict = "not confirmed"
+        elif tilting:
+            verdict = ("position confirmed in every variant (it is driven); the orientation is kept except under "
+                       + ", ".join(f"`{t}`" for t in tilting))
+        else:
+            verdict = "confirmed: position driven exactly, orientation kept"
+        out.append(Claim("The simplified model drives the end effector correctly (and it keeps its orientation).",
+                         "largest platform error over all paths: " + "; ".join(parts), verdict))
 
     faithful = _ok(metrics, DEFAULT_SIMPLIFIED)
     if len(faithful):
@@ -146,14 +154,15 @@ def _table1(described: dict) -> str:
         joints = info.get("joints") or {}
         constraints = info.get("constraints") or {}
         rows.append({"model": choice, "bodies": info.get("bodies"), "coordinates": info.get("coordinates"),
-                     "revolute": joints.get("revolute"), "spherical": joints.get("spherical"),
+                     "joints": ", ".join(f"{k} {v}" for k, v in joints.items()),
                      "constraint equations": sum(v for v in constraints.values() if isinstance(v, (int, float)))
                      if constraints else None,
                      "by category": ", ".join(f"{k} {v}" for k, v in constraints.items()),
                      "dof": info.get("dof"), "redundant": info.get("redundant")})
-    paper = [{"model": "paper, typical", "bodies": 17, "coordinates": 102, "revolute": 15, "spherical": 12,
+    # The paper's Table 1, quoted for comparison (the only numbers of the report not computed here).
+    paper = [{"model": "paper, typical", "bodies": 17, "coordinates": 102, "joints": "revolute 15, spherical 12",
               "constraint equations": 111, "by category": "(paper Table 1)", "dof": "", "redundant": ""},
-             {"model": "paper, simplified", "bodies": 11, "coordinates": 66, "revolute": 3, "spherical": 12,
+             {"model": "paper, simplified", "bodies": 11, "coordinates": 66, "joints": "revolute 3, spherical 12",
               "constraint equations": 63, "by category": "fixed 6, assumed (FLARM) 6; + 3 driving",
               "dof": "", "redundant": ""}]
     return _table(pd.DataFrame(paper + rows))
@@ -210,7 +219,10 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     lines += ["## Figures", ""]
     lines += _figure_sections(figures)
     lines += ["## The paper's claims", "", _table(pd.DataFrame([c.__dict__ for c in claims(metrics, bench)])), ""]
+    lines += ["## Which formulation choice produces the deviation", ""] + _formulation_verdicts(metrics) + [""]
     if len(comparison):
+        names = dict(zip(metrics[metrics.pipeline == "simplified"].variant, metrics[metrics.pipeline == "simplified"].label))
+        comparison["variant"] = comparison.variant.map(lambda v: names.get(v, v))
         worst = comparison.groupby(["variant", "chain"]).max_abs_omega_difference.max().reset_index()
         worst["max_abs_omega_difference"] = worst.max_abs_omega_difference.map(_fmt)
         lines += ["### The paper's own comparison: simplified against the typical model (Exudyn)", "",
@@ -222,6 +234,32 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _formulation_verdicts(metrics: pd.DataFrame) -> list[str]:
+    """One line per simplified variant: how far its arm rates are from the loop closure, in words and
+    numbers, by the same thresholds as the claims."""
+    lines = []
+    for label in sorted(l for l in set(metrics.label) if l.startswith("simplified")):
+        rows = _ok(metrics, label)
+        n_failed = int((metrics[metrics.label == label].status == "failed").sum() // 3)
+        if not len(rows):
+            lines.append(f"- `{label}`: every case failed or was refused ({n_failed} cases).")
+            continue
+        worst, median = rows.rel_max_omega_error.max(), rows.rel_max_omega_error.median()
+        statuses = ", ".join(sorted(set(rows.status)))
+        if rows.max_abs_omega_error.max() < EXACT_OMEGA:
+            verdict = "removes the deviation: exact to solver precision"
+        elif worst > DEVIATES_REL:
+            verdict = "produces a deviation of the arm rates"
+        else:
+            verdict = "small deviation, below the 'deviates' threshold"
+        lines.append(f"- `{label}` ({statuses}): {verdict}; relative arm-rate error median {_fmt(median)}, "
+                     f"max {_fmt(worst)} over {len(rows) // 3} paths" +
+                     (f"; {n_failed} cases failed" if n_failed else "") + ".")
+    lines += ["", f"Thresholds: exact means max |domega| < {EXACT_OMEGA:g} rad/s; a chain deviates when its "
+              f"max |domega| exceeds {DEVIATES_REL:g} of its peak rate on that path."]
+    return lines
 
 
 def _figure_sections(figures: dict) -> list[str]:

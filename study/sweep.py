@@ -282,7 +282,7 @@ def sweep(cases: list[Case], robot: Robot, out_dir: str | Path, jobs: int = 1, s
 UNITS = {"plan": "deg", "elevation": "deg", "speed": "m/s", "duration": "s", "dt": "s", "t": "s",
          "theta": "rad", "omega": "rad/s", "max_abs_theta_error": "rad", "max_abs_omega_error": "rad/s",
          "rms_omega_error": "rad/s", "rel_max_omega_error": "1", "peak_omega": "rad/s",
-         "max_platform_error": "m", "max_residual": "m (position constraints)", "us_per_sample": "us",
+         "max_platform_error": "m", "max_platform_angle": "rad", "max_residual": "m (position constraints)", "us_per_sample": "us",
          "setup_ms": "ms"}
 
 

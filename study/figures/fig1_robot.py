@@ -32,7 +32,13 @@ def make(results: Path, out: Path) -> dict:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
-    ax.set_box_aspect((1, 1, 1.2))
+    # Equal scale on the three axes, so the robot is not distorted.
+    xyz = poses[["x", "y", "z"]].to_numpy()
+    centre, half = (xyz.max(0) + xyz.min(0)) / 2, (xyz.max(0) - xyz.min(0)).max() / 2
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
     ax.view_init(elev=18, azim=-60)
     ax.legend(loc="upper left", fontsize=7)
     ax.set_title("D3S-800 at the start and end of the paper's path")

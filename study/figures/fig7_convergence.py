@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+import matplotlib.ticker
+
 from study.figures._common import plt, save
 
 
@@ -26,8 +28,11 @@ def make(results: Path, out: Path) -> dict:
             slopes[choice] = float(np.polyfit(np.log(dt[good]), np.log(worst.theta[good]), 1)[0])
     axes[0].set_ylabel("max |Δθ| over chains (rad)")
     axes[1].set_ylabel("max |Δω| over chains (rad/s)")
+    ticks = sorted(set(1e3 * table.dt))
     for ax in axes:
-        ax.set_xlabel("dt (ms)")
+        ax.set_xlabel("dt, or MuJoCo's timestep (ms)")
+        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
     axes[0].legend(fontsize=7)
     fig.suptitle("Error against the loop closure as the sample interval shrinks (paper's path)")
     return {"paths": save(fig, out, "fig7_convergence"), "theta_slope": slopes}
