@@ -319,3 +319,61 @@ def test_unknown_variant_is_an_error():
         resolve_variant("simplified", {"spin": "on"})
     assert list(VARIANTS) == ["orientation", "flarm", "position", "solver"]
     assert DEFAULT == {"orientation": "hybrid", "flarm": "spin", "position": "newton", "solver": "lu"}
+
+
+# ---- solver=linsolve: the paper's MATLAB linsolve (unguarded LU) ----
+def test_linsolve_factor_records_an_exact_zero_pivot_as_non_finite():
+    from study.mbs.solver import LinsolveFactor, Options
+
+    # two identical columns: dgetrf meets an exactly zero pivot; the solve must divide by zero, not invent
+    singular = np.array([[1.0, 1.0, 0.0], [2.0, 2.0, 1.0], [0.0, 0.0, 3.0]])
+    factor = LinsolveFactor(singular, Options(), (0.0, "", ""))
+    assert factor.zero_pivot and factor.cond == math.inf and factor.rank == 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        assert not np.all(np.isfinite(factor.solve(np.array([1.0, 2.0, 3.0]))))
+    regular = LinsolveFactor(np.eye(3) + 0.1, Options(), (0.0, "", ""))
+    assert not regular.zero_pivot and regular.rank == 3 and 1.0 <= regular.cond < 10.0
+
+
+def test_linsolve_on_a_regular_system_is_the_lu_solution(robot):
+    path = straight_line(robot, plan=math.radians(150), elevation=math.radians(10), duration=0.03)
+    d_theta, d_omega, result = deviations(robot, path, {"solver": "linsolve"})
+    assert result.status == "ok" and np.all(result.rank == 63)
+    assert np.all(d_theta < THETA_TOL) and np.all(d_omega < OMEGA_TOL)
+    # the linear residual of a regular solve is roundoff (C_qd entries are O(1))
+    assert np.max(result.extra["linear_residual"]) < 1e-13
+
+
+def test_euler313_linsolve_shows_figure_5_and_exact_arms(robot, paper_path):
+    """The unguarded LU on the rank-62 system returns a non-minimum-norm solution: the null direction of the
+    platform's 3-1-3 angles (phi_dot = -psi_dot, theta_dot = 0) gets roundoff divided by a ~1e-16 pivot.
+    How large it is, and where an exact zero pivot ends the run, depends on roundoff: assert the pattern."""
+    path = paper_path.head(60)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d_theta, d_omega, result = deviations(robot, path, {"orientation": "euler313", "solver": "linsolve"})
+    assert result.status in ("singular-unguarded", "non-finite")
+    rates_all = result.extra["platform_angle_rates"]
+    finite = np.all(np.isfinite(result.omega), axis=1) & np.all(np.isfinite(rates_all), axis=1)
+    assert finite[0] and np.all(result.rank[finite] == 62) and np.all(result.cond > 1e12)
+    rates = rates_all[finite]
+    reference = run_pipeline(REFERENCE, robot, path)
+    # arms exact where the numbers are finite (the null direction does not move them)
+    assert np.max(np.abs(result.omega[finite] - reference.omega[finite])) < OMEGA_TOL
+    # Figure 5: large equal-and-opposite first/third rates (> 1e-3 rad/s somewhere; measured 27 rad/s),
+    # their sum and the middle rate at roundoff relative to them
+    assert np.max(np.abs(rates[:, 0])) > 1e-3
+    assert np.max(np.abs(rates[:, 0] + rates[:, 2])) < 1e-12 * max(1.0, np.max(np.abs(rates[:, 0])))
+    assert np.max(np.abs(rates[:, 1])) < 1e-12
+    if not np.all(finite):
+        # an exact zero pivot: reported, and the numbers after it are the non-finite ones LU produced
+        first = int(np.argmin(finite))
+        assert result.status == "non-finite" and "zero pivot" in result.message
+        assert np.all(finite[:first]) and np.isinf(result.cond[first])
+
+
+def test_azimuth_linsolve_runs_and_records(robot):
+    path = straight_line(robot, duration=0.004)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        result = run_pipeline("simplified", robot, path, {"flarm": "azimuth", "solver": "linsolve"})
+    assert result.status in ("inconsistent", "non-finite")
+    assert np.all(result.rank[np.isfinite(result.cond)] <= 57) and np.all(result.cond > 1e12)

@@ -20,7 +20,7 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "orientation": mbs.ORIENTATIONS,
     "flarm": mbs.FLARMS,
     "position": ("newton", "integrate"),
-    "solver": ("lu", "lstsq"),
+    "solver": ("lu", "lstsq", "linsolve"),
 }
 
 PLATFORM_ANGLES = slice(6 * mbs.PLATFORM + 3, 6 * mbs.PLATFORM + 6)
@@ -37,11 +37,13 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options = 
 
     Extra series: ``platform_angles`` and ``platform_angle_rates`` (n, 3) (rad, rad/s: the platform's three
     orientation coordinates, the paper's Figure 5), ``iterations`` (n,) Newton iterations per sample, and
-    under lstsq ``linear_residual`` (n,) max |C_qd qdot_d + C_qi v|.
+    under lstsq and linsolve ``linear_residual`` (n,) max |C_qd qdot_d + C_qi v|.
 
     Status: ``ok``; ``rank-deficient`` (lstsq, C_qd rank < 63 somewhere, the system consistent);
-    ``inconsistent`` (lstsq, a least-squares residual above ``inconsistent_tol``); ``not-converged``.
-    Under lu a singular C_qd or a failed Newton raises SolverError instead.
+    ``singular-unguarded`` (linsolve, pivot rank < 63 or cond estimate above ``max_cond`` somewhere, solved
+    anyway); ``inconsistent`` (lstsq or linsolve, a residual above ``inconsistent_tol``); ``not-converged``;
+    ``non-finite`` (linsolve: an exact zero pivot divided by zero; the NaN / inf samples are kept as they
+    are). Under lu a singular C_qd or a failed Newton raises SolverError instead.
     """
     start = time.perf_counter()
     model = _model(robot, variant, trajectory.position[0])
@@ -52,34 +54,54 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options = 
         remedies.append("orientation=hybrid removes the platform's 3-1-3 singularity")
     if variant["flarm"] == "azimuth":
         remedies.append("flarm=azimuth leaves the forearm spins free (flarm=spin holds them)")
-    solution = solve_trajectory(model, trajectory, options, solver=variant["solver"],
-                                position=variant["position"], label=label, hint="; ".join(remedies))
-    start = time.perf_counter()
-    theta, omega = mbs.arm_angles(model, solution.q, solution.qdot)
-    seconds = solution.seconds + (time.perf_counter() - start)
+    # linsolve divides by an exactly zero pivot when it meets one: the non-finite numbers are the result,
+    # reported in status and message, so numpy's floating-point warnings are silenced for it alone
+    unguarded = variant["solver"] == "linsolve"
+    quiet = {"divide": "ignore", "invalid": "ignore", "over": "ignore"} if unguarded else {}
+    with np.errstate(**quiet):
+        solution = solve_trajectory(model, trajectory, options, solver=variant["solver"],
+                                    position=variant["position"], label=label, hint="; ".join(remedies))
+        start = time.perf_counter()
+        theta, omega = mbs.arm_angles(model, solution.q, solution.qdot)
+        seconds = solution.seconds + (time.perf_counter() - start)
 
     full = int(len(mbs.DEPENDENT))
     status, notes = "ok", []
-    if np.any(solution.rank < full):
+    finite = np.all(np.isfinite(solution.qdot), axis=1) & np.all(np.isfinite(solution.q), axis=1)
+    if unguarded and np.any((solution.rank < full) | (solution.cond > options.max_cond)):
+        status = "singular-unguarded"
+        # rank over the finite samples only (a factorization of NaN has no meaningful pivots)
+        rank = solution.rank[finite].min() if np.any(finite) else solution.rank.min()
+        notes.append(f"C_qd pivot rank down to {rank} of {full}, cond estimate up to "
+                     f"{np.max(solution.cond):.3g}; solved by unguarded LU anyway (MATLAB linsolve)")
+    elif np.any(solution.rank < full):
         status = "rank-deficient"
         notes.append(f"C_qd rank {solution.rank.min()} of {full} (cond up to {np.max(solution.cond):.3g}); "
                      "minimum-norm least squares")
     if solution.linear_residual is not None:
-        worst_linear = float(np.max(solution.linear_residual))
+        # nanmax: under linsolve a zero pivot makes the later samples NaN (reported below)
+        worst_linear = float(np.nanmax(solution.linear_residual))
         # under integrate the position residual is the drift (reported below), not an inconsistency
-        worst_position = float(np.max(solution.residual)) if variant["position"] == "newton" else 0.0
+        worst_position = float(np.nanmax(solution.residual)) if variant["position"] == "newton" else 0.0
         if max(worst_linear, worst_position) > options.inconsistent_tol:
             status = "inconsistent"
             positions = f"{worst_position:.3g} (positions) and " if variant["position"] == "newton" else ""
-            notes.append(f"least-squares residual up to {positions}{worst_linear:.3g} (velocities)")
+            kind = "residual" if unguarded else "least-squares residual"
+            notes.append(f"{kind} up to {positions}{worst_linear:.3g} (velocities)")
     if not np.all(solution.converged):
         if status == "ok":
             status = "not-converged"
         notes.append(f"Newton stopped without convergence at {int(np.sum(~solution.converged))} of "
                      f"{trajectory.n} samples (max_iterations {options.max_iterations})")
+    if not np.all(finite):
+        first = int(np.argmin(finite))
+        status = "non-finite"
+        cause = " (exact zero pivot: cond inf)" if np.any(np.isinf(solution.cond[: first + 1])) else ""
+        notes.append(f"non-finite coordinates or rates from t = {trajectory.t[first]:.4f} s (sample {first})"
+                     f"{cause}: {int(np.sum(~finite))} of {trajectory.n} samples")
     if variant["position"] == "integrate":
         notes.append(f"explicit integration, no position correction: drift up to "
-                     f"{float(np.max(solution.residual)):.3g}")
+                     f"{float(np.nanmax(solution.residual)):.3g}")
     extra = {"platform_angles": solution.q[:, PLATFORM_ANGLES].copy(),
              "platform_angle_rates": solution.qdot[:, PLATFORM_ANGLES].copy(),
              "iterations": solution.iterations.copy()}

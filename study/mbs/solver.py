@@ -23,7 +23,10 @@ dgecon from the same factors (Higham, *Accuracy and Stability of Numerical Algor
 (SolverError, "singular") when a pivot is exactly zero or the estimate exceeds ``max_cond``, and only
 then computes the SVD to report the rank. ``lstsq`` is the minimum-norm least-squares solution from the
 SVD (numerical rank: singular values above ``rank_rtol`` * s_max), recording rank, 2-norm cond and the
-linear residual; a rank-deficient or inconsistent system is recorded, not raised.
+linear residual; a rank-deficient or inconsistent system is recorded, not raised. ``linsolve`` is what the
+paper's MATLAB ``linsolve`` (section 7) does with a square matrix: the same dgetrf/dgetrs, but no refusal
+(MATLAB only warns "singular to working precision"); the rank is a cheap estimate from the pivots of U, and
+an exact zero pivot gives non-finite numbers, which are recorded as they are.
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ from study.errors import SolverError
 from study.mbs.model import DEPENDENT, INDEPENDENT, PLATFORM_POSITION, Model, constraints, evaluate
 from study.trajectory import Trajectory
 
-SOLVERS = ("lu", "lstsq")
+SOLVERS = ("lu", "lstsq", "linsolve")
 POSITIONS = ("newton", "integrate")
 
 
@@ -75,7 +78,8 @@ class Options:
         LU refuses a C_qd whose 1-norm condition estimate exceeds this: beyond 1e12 fewer than 4 of the 16
         digits survive the solve, and the issue's 1e-8 rad/s cannot be met.
     rank_rtol : float
-        Singular values below rank_rtol * s_max count as zero (lstsq, and the rank reported on refusal);
+        Singular values below rank_rtol * s_max count as zero (lstsq, and the rank reported on refusal;
+        linsolve applies it to the pivots of U);
         the exact singularities of this model give s_min / s_max ~ 1e-17.
     init_tolerance : float
         The loop-closure assembly must satisfy max |C| below this before the first solve.
@@ -170,6 +174,43 @@ class SVDFactor:
         return float(np.max(np.abs(self.matrix @ x - b)))
 
 
+class LinsolveFactor:
+    """Dense LU with partial pivoting (LAPACK dgetrf/dgetrs) used without any guard, as MATLAB's
+    ``linsolve`` / ``mldivide`` on a square matrix: a singular or ill-conditioned C_qd is factorized and
+    solved all the same (MATLAB warns and returns the numbers; an exactly zero pivot gives inf / NaN).
+
+    Attributes
+    ----------
+    cond : float
+        1-norm condition estimate 1 / rcond from dgecon (inf when a pivot is exactly zero).
+    rank : int
+        Pivots of U with |u_kk| > rank_rtol * max |u_kk|: a cheap estimate (LU with partial pivoting is
+        not rank-revealing in general; here it agrees with the SVD rank on the runs in the README).
+    zero_pivot : bool
+        dgetrf met an exactly zero pivot (info > 0): the solve divides by zero.
+    """
+
+    def __init__(self, C_qd: np.ndarray, options: Options, context: tuple[float, str, str]):
+        lu, piv, info = lapack.dgetrf(C_qd)
+        pivots = np.abs(np.diag(lu))
+        self.zero_pivot = info > 0
+        rcond = 0.0 if self.zero_pivot else lapack.dgecon(lu, lapack.dlange("1", C_qd), norm="1")[0]
+        self.cond = 1.0 / rcond if rcond > 0 else math.inf
+        self.rank = int(np.sum(pivots > options.rank_rtol * np.max(pivots)))
+        self.matrix = np.array(C_qd)
+        self.lu, self.piv = lu, piv
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return lapack.dgetrs(self.lu, self.piv, b)[0]
+
+    def residual(self, x: np.ndarray, b: np.ndarray) -> float:
+        """max |C_qd x - b| of a solution (NaN if x is not finite)."""
+        return float(np.max(np.abs(self.matrix @ x - b)))
+
+
+FACTORS = {"lu": LUFactor, "lstsq": SVDFactor, "linsolve": LinsolveFactor}
+
+
 @dataclass
 class TrajectorySolution:
     """Coordinates and diagnostics along a trajectory (SciPy-style result object).
@@ -183,7 +224,7 @@ class TrajectorySolution:
     cond, rank : ndarray, shape (n,)
         Of C_qd at the solution (LU: 1-norm estimate; lstsq: 2-norm from the SVD).
     linear_residual : ndarray, shape (n,) or None
-        lstsq: max |C_qd qdot_d + C_qi v|.
+        lstsq and linsolve: max |C_qd qdot_d + C_qi v| (None under lu).
     iterations, factorizations : ndarray of int, shape (n,)
         Newton iterations and factorizations of C_qd per sample.
     converged : ndarray of bool, shape (n,)
@@ -221,14 +262,14 @@ def solve_trajectory(model: Model, trajectory: Trajectory, options: Options = Op
         raise ValueError(f"unknown solver {solver!r}")
     if position not in POSITIONS:
         raise ValueError(f"unknown position method {position!r}")
-    Factor = LUFactor if solver == "lu" else SVDFactor
+    Factor = FACTORS[solver]
     suffix = f" ({label})" if label else ""
     n = trajectory.n
     t_all, P_all, v_all = trajectory.t, trajectory.position, trajectory.velocity
     q_hist = np.empty((n, len(model.q0)))
     qdot_hist = np.empty_like(q_hist)
     scalars: list[tuple] = []  # per sample: residual, cond, rank, iterations, factorizations
-    linear_residual = np.empty(n) if solver == "lstsq" else None
+    linear_residual = np.empty(n) if solver != "lu" else None
     converged = np.ones(n, dtype=bool)
     data = model.create_data()
 
@@ -310,7 +351,7 @@ def _newton(model: Model, data, q: np.ndarray, factor, Factor, options: Options,
     # Under lstsq every step after the first takes a fresh SVD (Gauss-Newton): with a frozen
     # pseudo-inverse the iteration converges to J_old^+ C(q) = 0, not to the least-squares point
     # J(q)^T C(q) = 0 of an inconsistent system.
-    frozen_limit = options.max_frozen_iterations if Factor is LUFactor else 1
+    frozen_limit = options.max_frozen_iterations if Factor is not SVDFactor else 1
     s_prev, frozen = math.inf, 0  # previous step size, steps taken with the current factorization
     for it in range(options.max_iterations + 1):
         C = constraints(model, q)
