@@ -76,7 +76,13 @@ def jacobian_sparsity_frame(robot: Robot, variant: dict | None = None) -> pd.Dat
     return pd.DataFrame({"row": rows, "col": cols, "n_rows": pattern.shape[0], "n_cols": pattern.shape[1]})
 
 
-def write_paper_data(robot: Robot, out_dir: str | Path, choices=STUDY_CHOICES) -> Path:
+#: On the paper's path only: the paper's own 3-1-3 platform angles solved as MATLAB's linsolve would
+#: (unguarded LU), for its Figure 5. Not swept: where its first exact zero pivot falls (and the numbers
+#: turn NaN) depends on rounding, so its metrics are not reproducible across machines.
+PAPER_PATH_CHOICES = (*STUDY_CHOICES, "simplified:orientation=euler313,solver=linsolve")
+
+
+def write_paper_data(robot: Robot, out_dir: str | Path, choices=PAPER_PATH_CHOICES) -> Path:
     out_dir = Path(out_dir)
     trajectory = straight_line(robot)
     reference = run_pipeline(REFERENCE, robot, trajectory)

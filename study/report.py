@@ -282,9 +282,17 @@ def _caption(name: str, info: dict) -> str:
         return ("**Figure 2** (paper Figures 6-7). Arm rates on the paper's path; loop closure dashed. "
                 f"Max |domega| (rad/s): {text}.")
     if name == "fig3_platform_rates":
-        text = "; ".join(f"{k}: {_fmt(v)} rad/s" for k, v in info["peak_rate"].items())
-        return ("**Figure 3** (paper Figure 5). Platform orientation-angle rates in the simplified model. "
-                f"Peak |rate|: {text}.")
+        parts = []
+        for k, v in info["peak_rate"].items():
+            part = f"{k}: peak {_fmt(v['peak_rate'])} rad/s, max |first + third| {_fmt(v['max_first_plus_third'])} rad/s"
+            if v["first_nonfinite_t"] is not None:
+                part += f", non-finite from t = {v['first_nonfinite_t']:.3f} s (exact zero pivot)"
+            parts.append(part)
+        return ("**Figure 3** (paper Figure 5). Platform orientation-angle rates in the simplified model, "
+                "the default parameterization against the paper's 3-1-3 angles (singular at the platform's "
+                "pose) solved by minimum-norm least squares and by an unguarded LU as MATLAB's linsolve. "
+                + "; ".join(parts) + ". Equal and opposite first and third rates are rounding amplified "
+                "along the singular direction; the arm rates are unaffected (Figure 2).")
     if name == "fig4_sparsity":
         text = "; ".join(f"{k}: {v['nonzeros']} nonzeros ({100 * v['density']:.1f} %)" for k, v in info["counts"].items())
         return f"**Figure 4** (paper Figure 8). Sparsity of C_q: {text}."
