@@ -14,22 +14,28 @@ from study.figures._common import CHAIN_ANGLES_DEG, colour, plt, save
 def make(results: Path, out: Path) -> dict:
     samples = pd.read_csv(results / "paper" / "samples.csv")
     labels = list(dict.fromkeys(samples.label))
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), sharex=True)
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), sharex=True)
     worst = {}
-    for i, ax in enumerate(axes, start=1):
+    for i in (1, 2, 3):
+        top, bottom = axes[0, i - 1], axes[1, i - 1]
         chain = samples[samples.chain == i]
         for label in labels:
             rows = chain[chain.label == label]
             if label == "loop-closure":
                 continue
-            ax.plot(rows.t, rows.omega, color=colour(label, labels), lw=1.2, label=label)
-            worst[(label, i)] = float(np.nanmax(np.abs(rows.omega - rows.omega_ref)))
+            error = np.abs(rows.omega - rows.omega_ref)
+            top.plot(rows.t, rows.omega, color=colour(label, labels), lw=1.2, label=label)
+            # exact zeros drawn at 1e-17 so that the log axis keeps them
+            bottom.semilogy(rows.t, np.maximum(error, 1e-17), color=colour(label, labels), lw=1)
+            worst[(label, i)] = float(np.nanmax(error)) if error.notna().any() else float("nan")
         ref = chain[chain.label == "loop-closure"]
-        ax.plot(ref.t, ref.omega, "k--", lw=1.5, label="loop-closure")
-        ax.set_title(f"arm {i} (chain at {CHAIN_ANGLES_DEG[i - 1]:.0f}°)")
-        ax.set_xlabel("t (s)")
-    axes[0].set_ylabel("ω (rad/s)")
-    axes[-1].legend(fontsize=7, loc="best")
+        top.plot(ref.t, ref.omega, "k--", lw=1.5, label="loop-closure")
+        top.set_title(f"arm {i} (chain at {CHAIN_ANGLES_DEG[i - 1]:.0f}°)")
+        bottom.set_xlabel("t (s)")
+    axes[0, 0].set_ylabel("ω (rad/s)")
+    axes[1, 0].set_ylabel("|ω − ω loop closure| (rad/s)")
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=7, bbox_to_anchor=(0.5, -0.06))
     fig.suptitle("Arm angular velocities on the paper's path (plan 45°, elevation 45°, 0.8 m/s)")
     return {"paths": save(fig, out, "fig2_arm_rates"),
             "max_abs_omega_error": {f"{label} | chain {i}": v for (label, i), v in worst.items()}}
