@@ -18,8 +18,10 @@ import hashlib
 import json
 import math
 import multiprocessing
+import os
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -317,10 +319,36 @@ def _execute(todo: list[tuple[str, Case]], robot: Robot, jobs: int, scheduler: s
             yield key, run_case(case, robot)
     else:
         context = multiprocessing.get_context("spawn")  # engines are not fork-safe by documentation
-        with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        with _single_threaded_blas(), cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
             futures = {pool.submit(run_case, case, robot): key for key, case in todo}
             for future in cf.as_completed(futures):
                 yield futures[future], future.result()
+
+
+#: BLAS thread-count variables the spawned workers inherit (OpenBLAS, OpenMP, MKL).
+_BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextmanager
+def _single_threaded_blas():
+    """One BLAS thread per worker process while the pool lives (unless the user set a count).
+
+    The cases solve small (63 x 63) systems: BLAS threads bring nothing there, and N worker processes
+    each starting one thread per core oversubscribe the machine. Measured on this 2-core machine, 4
+    cases of ``simplified:flarm=azimuth,solver=lstsq`` with --jobs 2: 26.1 s with default threading,
+    3.9 s with one thread per worker.
+    """
+    saved = {name: os.environ.get(name) for name in _BLAS_THREAD_VARIABLES}
+    for name in _BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 #: Seconds to wait for a Dask scheduler before giving up with a one-line error.
