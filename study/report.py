@@ -60,7 +60,33 @@ def _chain_plane_test(rows: pd.DataFrame) -> tuple[float, float]:
     return (max(own) if own else float("nan"), float(np.median(others)) if others else float("nan"))
 
 
-def claims(metrics: pd.DataFrame, bench: dict | None) -> list[Claim]:
+def _platform_rate_claim(extras: pd.DataFrame | None) -> Claim | None:
+    """The paper's Figure 5: equal and opposite first and third 3-1-3 platform angle rates."""
+    if extras is None or "platform_angle_rates_0" not in extras:
+        return None
+    rows = extras[extras.label.str.contains("orientation=euler313") & extras.label.str.contains("linsolve")]
+    if rows.empty:
+        return None
+    rates = rows[["platform_angle_rates_0", "platform_angle_rates_1", "platform_angle_rates_2"]].to_numpy()
+    finite = np.isfinite(rates).all(axis=1)
+    if not finite.any():
+        return None
+    peak = np.max(np.abs(rates[finite, 0]))
+    cancel = np.max(np.abs(rates[finite, 0] + rates[finite, 2]))
+    middle = np.max(np.abs(rates[finite, 1]))
+    first_bad = rows.t.to_numpy()[~finite][0] if (~finite).any() else None
+    text = (f"3-1-3 platform angles solved by an unguarded LU (as MATLAB's linsolve): first-angle rate up to "
+            f"{_fmt(peak)} rad/s in magnitude, first + third at most {_fmt(cancel)} rad/s, middle rate at most "
+            f"{_fmt(middle)} rad/s" + (f"; non-finite from t = {first_bad:.3f} s (exact zero pivot)"
+                                       if first_bad is not None else ""))
+    verdict = ("reproduced, and explained: rounding amplified along the singular direction of the 3-1-3 "
+               "platform angles; it cancels out and does not touch the arm rates") \
+        if peak > 1e3 * max(cancel, 1e-300) else "not reproduced"
+    return Claim("The platform's first and third angle rates are equal and opposite (paper Figure 5).", text,
+                 verdict)
+
+
+def claims(metrics: pd.DataFrame, bench: dict | None, extras: pd.DataFrame | None = None) -> list[Claim]:
     out: list[Claim] = []
     labels = set(metrics.label)
 
@@ -111,11 +137,17 @@ def claims(metrics: pd.DataFrame, bench: dict | None) -> list[Claim]:
         at45 = hypothesis[(hypothesis.plan == 45.0) & (hypothesis.elevation == 45.0)]
         if len(at45):
             rel = at45.set_index("chain").rel_max_omega_error
-            out.append(Claim("On the paper's path the other chains deviate (paper Figures 6-7).",
+            others_deviate = rel.get(2, 0) > DEVIATES_REL and rel.get(3, 0) > DEVIATES_REL
+            if others_deviate and rel.get(1, 1) < DEVIATES_REL:
+                verdict = "reproduced"
+            elif others_deviate:
+                verdict = "partly: chains 2 and 3 deviate, but so does chain 1, which the paper finds close"
+            else:
+                verdict = "not reproduced"
+            out.append(Claim("On the paper's path chain 1 is close and the other chains deviate (paper Figures 6-7).",
                              f"{PAPER_HYPOTHESIS}, plan 45, elevation 45: relative arm-rate error chain 1 "
                              f"{_fmt(rel.get(1))}, chain 2 {_fmt(rel.get(2))}, chain 3 {_fmt(rel.get(3))}",
-                             "reproduced" if rel.get(2, 0) > DEVIATES_REL and rel.get(3, 0) > DEVIATES_REL
-                             else "not reproduced"))
+                             verdict))
 
     singular = [l for l in labels if "orientation=euler313" in l]
     for label in sorted(singular):
@@ -127,6 +159,10 @@ def claims(metrics: pd.DataFrame, bench: dict | None) -> list[Claim]:
                              f"minimum-norm solve max abs domega {_fmt(om)} rad/s",
                              "refuted: singular, but harmless to the arm rates" if om < EXACT_OMEGA
                              else "confirmed"))
+
+    figure5 = _platform_rate_claim(extras)
+    if figure5 is not None:
+        out.append(figure5)
 
     if bench and "simplified" in bench and "exudyn" in bench:
         s, e = bench["simplified"]["us_per_sample"], bench["exudyn"]["us_per_sample"]
@@ -178,6 +214,8 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     comparison = pd.read_csv(results / "sweep" / "paper_comparison.csv") \
         if (results / "sweep" / "paper_comparison.csv").stat().st_size > 1 else pd.DataFrame()
     status = pd.read_csv(results / "paper" / "status.csv", keep_default_na=False)
+    extras_path = results / "paper" / "extras.csv"
+    extras = pd.read_csv(extras_path) if extras_path.stat().st_size > 1 else None
 
     summary = (metrics[metrics.status != "failed"].groupby(["label", "chain"])
                .agg(paths=("plan", "size"), max_dtheta=("max_abs_theta_error", "max"),
@@ -188,8 +226,10 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     for col in ("max_dtheta", "max_domega", "median_rel", "max_rel", "max_residual"):
         summary[col] = summary[col].map(_fmt)
 
+    found = claims(metrics, bench, extras)
     lines = ["# Can the simplified MBS model of the D3S-800 Delta robot be trusted?", "",
              "_Generated by `make report` from the data in `results/`; do not edit by hand._", "",
+             "## The answer in brief", "", *_answer(metrics, found), "",
              "## The question", "",
              "The paper builds a simplified, kinematically driven multibody model of the D3S-800 Delta robot "
              "(11 bodies, 66 absolute coordinates with Euler angles, 63 constraints plus 3 driving "
@@ -218,7 +258,7 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
 
     lines += ["## Figures", ""]
     lines += _figure_sections(figures)
-    lines += ["## The paper's claims", "", _table(pd.DataFrame([c.__dict__ for c in claims(metrics, bench)])), ""]
+    lines += ["## The paper's claims", "", _table(pd.DataFrame([c.__dict__ for c in found])), ""]
     lines += ["## Which formulation choice produces the deviation", ""] + _formulation_verdicts(metrics) + [""]
     if len(comparison):
         names = dict(zip(metrics[metrics.pipeline == "simplified"].variant, metrics[metrics.pipeline == "simplified"].label))
@@ -234,6 +274,32 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _answer(metrics: pd.DataFrame, found: list[Claim]) -> list[str]:
+    """The study's conclusion in a few sentences, every number from the metrics."""
+    lines = []
+    faithful = _ok(metrics, DEFAULT_SIMPLIFIED)
+    if len(faithful):
+        lines.append(f"- The simplified model as the paper states it (11 bodies, FLARM holding each forearm's spin) is "
+                     f"exact: max |domega| {_fmt(faithful.max_abs_omega_error.max())} rad/s against the loop "
+                     f"closure over {len(faithful) // 3} paths. Removing the connecting rods is not what breaks it.")
+    hypothesis = _ok(metrics, PAPER_HYPOTHESIS)
+    if len(hypothesis):
+        own, others = _chain_plane_test(hypothesis)
+        pattern = ("and, as the paper says, the chain whose plane the path follows stays close" if own < DEVIATES_REL
+                   else f"but on every chain: on a path along a chain's plane that chain is still off by up to "
+                        f"{_fmt(own)} of its peak rate, so the paper's in-plane pattern is not reproduced")
+        lines.append(f"- Holding each forearm's heading instead of its spin (`flarm=azimuth`) leaves the spins free "
+                     f"and makes the system inconsistent; solved by least squares it gives arm-rate errors of the "
+                     f"paper's size (median {_fmt(hypothesis.rel_max_omega_error.median())} of the peak rate), "
+                     f"{pattern}.")
+    for claim in found:
+        if "Figure 5" in claim.claim and claim.verdict.startswith("reproduced"):
+            lines.append("- The paper's Figure 5 is the singularity of its 3-1-3 platform angles solved by an "
+                         "unguarded LU: amplified rounding that cancels between the first and third angle and "
+                         "leaves the arm rates exact.")
+    return lines
 
 
 def _formulation_verdicts(metrics: pd.DataFrame) -> list[str]:
