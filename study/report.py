@@ -154,9 +154,10 @@ def claims(metrics: pd.DataFrame, bench: dict | None, extras: pd.DataFrame | Non
         rows = _ok(metrics, label)
         if len(rows):
             om = rows.max_abs_omega_error.max()
+            statuses = ", ".join(sorted(set(rows.status)))
             out.append(Claim("The Jacobian's pattern (the paper's 3-1-3 platform angles) is a source of error.",
-                             f"{label}: the dependent Jacobian is rank-deficient at every sample; with a "
-                             f"minimum-norm solve max abs domega {_fmt(om)} rad/s",
+                             f"{label}: pipeline status '{statuses}' on {len(rows) // 3} paths (the solver's "
+                             f"rank check); max abs domega {_fmt(om)} rad/s",
                              "refuted: singular, but harmless to the arm rates" if om < EXACT_OMEGA
                              else "confirmed"))
 
