@@ -374,4 +374,12 @@ def _caption(name: str, info: dict) -> str:
     if name == "fig7_convergence":
         text = "; ".join(f"{k}: slope {v:.2f}" for k, v in info["theta_slope"].items())
         return f"**Figure 7.** Error against dt on the paper's path; log-log slope of max |dtheta|: {text}."
+    if name == "fig8_elevations":
+        by_label: dict[str, list[str]] = {}
+        for key, value in info["worst_relative"].items():
+            label, elevation = key.split(" | ")
+            by_label.setdefault(label, []).append(f"{elevation.replace('elevation ', '')} deg: {_fmt(value)}")
+        text = "; ".join(f"{label} ({', '.join(v)})" for label, v in by_label.items())
+        return ("**Figure 8.** Worst relative arm-rate deviation over chains against plan angle at each elevation "
+                f"of the sweep; the largest value per elevation: {text}.")
     return f"**{name}.**"

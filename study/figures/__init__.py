@@ -8,7 +8,7 @@ import importlib
 from pathlib import Path
 
 FIGURES = ("fig1_robot", "fig2_arm_rates", "fig3_platform_rates", "fig4_sparsity", "fig5_deviation",
-           "fig6_cost", "fig7_convergence")
+           "fig6_cost", "fig7_convergence", "fig8_elevations")
 
 
 def make_all(results: Path, out: Path) -> dict:
