@@ -105,7 +105,7 @@ def _trajectory(args, robot):
 
 
 def cmd_run(args) -> int:
-    from study.io import write_csv, write_json
+    from study.io import atomic_path, write_csv, write_json
     from study.params import load_robot
     from study.pipelines import parse_variant_args, run_pipeline
     from study.provenance import provenance
@@ -115,14 +115,16 @@ def cmd_run(args) -> int:
     robot = load_robot(args.robot)
     trajectory = _trajectory(args, robot)
     result = run_pipeline(args.pipeline, robot, trajectory, parse_variant_args(args.variant))
-    write_csv(result.to_frame(), args.out)
-    write_json({"pipeline": result.pipeline, "variant": result.variant, "status": result.status,
-                "message": result.message, "path": {"plan_deg": args.plan, "elevation_deg": args.elevation,
-                                                    "speed": args.speed, "duration": args.duration,
-                                                    "dt": args.dt},
-                "robot": robot.to_dict(), "options": result.options,
-                "setup_seconds": result.setup_seconds, "us_per_sample": result.us_per_sample,
-                "provenance": provenance()}, args.out[:-4] + ".json")
+    meta = {"pipeline": result.pipeline, "variant": result.variant, "status": result.status,
+            "message": result.message,
+            "path": {"plan_deg": args.plan, "elevation_deg": args.elevation, "speed": args.speed,
+                     "duration": args.duration, "dt": args.dt},
+            "robot": robot.to_dict(), "options": result.options, "setup_seconds": result.setup_seconds,
+            "us_per_sample": result.us_per_sample, "provenance": provenance()}
+    # Both files or neither: the CSV is renamed into place only once the provenance file is written.
+    with atomic_path(args.out) as csv_tmp:
+        write_csv(result.to_frame(), csv_tmp)
+        write_json(meta, args.out[:-4] + ".json")
     if result.status != "ok":
         print(f"warning: {result.pipeline} [{result.variant_label}]: {result.status}: {result.message}",
               file=sys.stderr)
@@ -212,8 +214,12 @@ def cmd_sweep(args) -> int:
 
     robot = load_robot(args.robot)
     if args.preset:
-        if args.pipeline or args.variant:
-            raise StudyError("--preset fixes the pipelines and variants; drop --pipeline/--variant or the preset")
+        given = [flag for flag, value, default in (
+            ("--pipeline", args.pipeline, None), ("--variant", args.variant, []), ("--plan", args.plan, "0:355:5"),
+            ("--elevation", args.elevation, "45"), ("--speed", args.speed, PAPER_SPEED),
+            ("--duration", args.duration, PAPER_DURATION), ("--dt", args.dt, PAPER_DT)) if value != default]
+        if given:
+            raise StudyError(f"--preset fixes the paths, pipelines and variants; drop {given[0]} or the preset")
         cases = sw.PRESETS[args.preset].cases()
     else:
         names = args.pipeline or list(sw.STUDY_CHOICES)
@@ -221,7 +227,7 @@ def cmd_sweep(args) -> int:
         cases = sw.build_cases(choices, sw.parse_range(args.plan), sw.parse_range(args.elevation),
                                args.speed, args.duration, args.dt)
     out = args.out or str(SWEEP)
-    options = {k: v for k, v in vars(args).items() if k not in ("handler",)}
+    options = dict(vars(args))
     result = sw.sweep(cases, robot, out, jobs=args.jobs, scheduler=args.scheduler, options=options)
     print(f"sweep: {result.n_cases} cases ({result.n_run} run, {result.n_cached} cached, {result.n_failed} "
           f"failed) in {result.seconds:.1f} s -> {result.out_dir}/metrics.csv")
@@ -233,18 +239,19 @@ def cmd_sweep(args) -> int:
 def cmd_regress(args) -> int:
     from study import regress as rg
     from study import sweep as sw
+    from study.io import read_metrics
     from study.params import load_robot
     from study.paths import BASELINE, RESULTS
 
     baseline_dir = args.baseline or str(BASELINE)
     baseline_file = f"{baseline_dir}/metrics.csv"
     try:
-        old = rg.read_metrics(baseline_file)
+        old = read_metrics(baseline_file)
     except FileNotFoundError:
         raise StudyError(f"no baseline at {baseline_file}; create one with 'make baseline'") from None
     result = sw.sweep(sw.PRESETS["baseline"].cases(), load_robot(args.robot), args.out or str(RESULTS / "regress"),
                       jobs=args.jobs, options={"preset": "baseline"})
-    comparison = rg.compare(rg.read_metrics(result.out_dir / "metrics.csv"), old)
+    comparison = rg.compare(read_metrics(result.out_dir / "metrics.csv"), old)
     print(rg.format_report(comparison))
     return 0 if comparison.ok else 1
 
@@ -311,8 +318,7 @@ COMMANDS = {"paper": cmd_paper, "convergence": cmd_convergence, "report": cmd_re
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        handler = COMMANDS.get(args.command) or args.handler
-        return handler(args)
+        return COMMANDS[args.command](args)
     except StudyError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_ERROR

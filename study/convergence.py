@@ -56,15 +56,28 @@ def convergence(robot: Robot, choices=CONVERGENCE_CHOICES, dts=DTS) -> pd.DataFr
 
 def mujoco_timestep_convergence(robot: Robot, timesteps=MUJOCO_TIMESTEPS) -> pd.DataFrame:
     """MuJoCo's native stepping on the paper's path (1 ms samples) as its own timestep shrinks, in the
-    columns of ``convergence`` (``dt`` holds the MuJoCo timestep)."""
-    from study.engines.mujoco_delta import timestep_convergence
-    table = timestep_convergence(robot, straight_line(robot), tuple(timesteps))
-    return pd.DataFrame({"choice": "mujoco (timestep)", "pipeline": "mujoco", "variant": "method=native",
-                         "dt": table.timestep, "chain": table.chain, "max_abs_theta_error": table.max_dtheta,
-                         "max_abs_omega_error": table.max_domega, "rel_max_omega_error": table.domega_relative,
-                         "peak_omega": table.peak_omega, "max_platform_error": table.max_platform_error,
-                         "max_residual": table.max_residual, "us_per_sample": table.us_per_sample,
-                         "status": "ok", "message": ""})
+    columns of ``convergence`` (``dt`` holds the MuJoCo timestep, ``Options.max_timestep``)."""
+    from dataclasses import replace
+
+    from study.engines import mujoco_delta
+    from study.pipelines import resolve_variant
+
+    trajectory = straight_line(robot)
+    reference = run_pipeline(REFERENCE, robot, trajectory)
+    variant = resolve_variant("mujoco", {"method": "native"})
+    frames = []
+    for timestep in timesteps:
+        result = mujoco_delta.run(robot, trajectory, variant, replace(mujoco_delta.Options(), max_timestep=timestep))
+        frame = chain_metrics(result, reference)
+        frame.insert(0, "dt", result.options["timestep"])
+        frame.insert(0, "variant", result.variant_label)
+        frame.insert(0, "pipeline", "mujoco")
+        frame.insert(0, "choice", "mujoco (timestep)")
+        frame["us_per_sample"] = result.us_per_sample
+        frame["status"] = result.status
+        frame["message"] = result.message
+        frames.append(frame)
+    return pd.concat(frames, ignore_index=True)
 
 
 def write_convergence(robot: Robot, out_dir: str | Path) -> Path:

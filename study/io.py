@@ -11,16 +11,32 @@ from pathlib import Path
 
 import pandas as pd
 
+from study.errors import StudyError
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
 
 @contextmanager
 def atomic_path(target: str | Path):
-    """Yield a temporary path in the target's folder; rename it onto ``target`` on success only."""
+    """Yield a temporary path in the target's folder; rename it onto ``target`` on success only.
+
+    The file gets the permissions an ordinary ``open`` would give it (mkstemp makes it 0600). A folder
+    that cannot be created or written is a StudyError naming the path.
+    """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as exc:
+        raise StudyError(f"cannot write {target}: {exc.strerror or exc}") from None
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
@@ -32,6 +48,14 @@ def write_csv(frame: pd.DataFrame, target: str | Path, float_format: str | None 
     compression = "gzip" if str(target).endswith(".gz") else None
     with atomic_path(target) as tmp:
         frame.to_csv(tmp, index=False, float_format=float_format, compression=compression)
+
+
+def read_metrics(path: str | Path) -> pd.DataFrame:
+    """A metrics table (sweep, baseline or cache entry): empty messages stay empty strings, blank
+    numbers are NaN (a failed case has no metrics)."""
+    frame = pd.read_csv(path, keep_default_na=False, na_values=[""], dtype={"message": str, "status": str})
+    frame["message"] = frame["message"].fillna("")
+    return frame
 
 
 def write_json(data, target: str | Path) -> None:

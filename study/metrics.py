@@ -35,7 +35,7 @@ def chain_metrics(result: PipelineResult, reference: PipelineResult) -> pd.DataF
     # orientation coordinates (all zero at home) give its largest |angle|; NaN where none is reported.
     angles = result.extra.get("platform_angles")
     platform_angle = float(np.max(np.abs(angles))) if angles is not None else np.nan
-    residual = np.nanmax(result.residual) if np.isfinite(result.residual).any() else np.nan
+    residual = float(np.max(result.residual))  # NaN if any sample was not computed, as for theta/omega
     with np.errstate(invalid="ignore", divide="ignore"):
         frame = pd.DataFrame({
             "chain": np.arange(1, 4),

@@ -7,7 +7,8 @@
   model's platform orientation-angle rates: the paper's Figure 5), one column per component;
 - ``status.csv``: per choice, status and message (a refused or failed choice is a finding, kept);
 - ``poses.csv``: joint positions of the robot at the start and end of the path (Figure 1);
-- ``jacobian_sparsity.csv``: the nonzero pattern of the simplified model's Jacobian C_q (Figure 8);
+- ``jacobian_sparsity.csv``: the structural nonzero pattern of the simplified model's Jacobian C_q
+  (the paper's Figure 8);
 - ``describe.json``: every pipeline's own counts (Table 1);
 - ``manifest.json``: provenance.
 """
@@ -68,7 +69,8 @@ def _extras_frame(result) -> pd.DataFrame | None:
 
 
 def jacobian_sparsity_frame(robot: Robot, variant: dict | None = None) -> pd.DataFrame:
-    """Nonzeros (row, col) of the simplified model's C_q at the initial configuration."""
+    """Nonzeros (row, col) of the simplified model's C_q: its structural pattern (every entry the
+    assembly writes, ``study.mbs.pipeline.jacobian_sparsity``)."""
     from study.mbs.pipeline import jacobian_sparsity
     from study.pipelines import resolve_variant
     pattern = np.asarray(jacobian_sparsity(robot, resolve_variant("simplified", variant)), dtype=bool)
@@ -111,7 +113,8 @@ def write_paper_data(robot: Robot, out_dir: str | Path, choices=PAPER_PATH_CHOIC
         except Exception as exc:
             described[str(choice)] = {"error": str(exc).splitlines()[0]}
     write_csv(pd.concat(samples, ignore_index=True), out_dir / "samples.csv")
-    write_csv(pd.concat(extras, ignore_index=True) if extras else pd.DataFrame(), out_dir / "extras.csv")
+    write_csv(pd.concat(extras, ignore_index=True) if extras else pd.DataFrame(columns=["label", "pipeline", "variant", "t"]),
+              out_dir / "extras.csv")
     write_csv(pd.DataFrame(status), out_dir / "status.csv")
     write_csv(robot_poses(robot, trajectory), out_dir / "poses.csv")
     sparsity = {}

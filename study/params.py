@@ -181,9 +181,13 @@ def load_robot(path: str | Path | None = None) -> Robot:
         raise ParameterError(f"robot file not found: {path}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise ParameterError(f"cannot read robot file {path}: {exc.strerror or exc}") from None
     for section in ("robot", "lengths", "chains"):
         if section not in doc:
             raise ParameterError(f"{path}: missing section [{section}]")
+        if not isinstance(doc[section], dict):
+            raise ParameterError(f"{path}: [{section}] must be a table, got {doc[section]!r}")
     lengths = {k: _quantity(doc["lengths"], k, _LENGTH_UNITS, path) for k in LENGTH_KEYS}
     alpha = _quantity(doc["chains"], "alpha", _ANGLE_UNITS, path)
     if not isinstance(alpha, tuple) or len(alpha) != 3:

@@ -4,15 +4,17 @@
 case and chain with ``results/baseline/metrics.csv``: a value drifts when
 ``|new - old| > atol + rtol |old|``. The tolerances are per pipeline (and variant) and per metric:
 
-- Exact pipelines (loop closure; the simplified model in its default, exact formulation) agree with the
-  closed form to roundoff (~1e-13 rad). Their tolerances sit a decade below the accuracy each issue
-  demands (simplified: 1e-9 rad, 1e-8 rad/s), so a real loss of accuracy fails while roundoff differences
-  between machines and BLAS builds (~1e-14) never do.
+- The loop closure agrees with itself exactly; its tolerances (1e-12) only absorb roundoff.
+- The simplified model in its exact formulations agrees with the closed form to its Newton tolerance
+  (baseline: ~1e-11 rad, 2e-11 rad/s). Its tolerances sit a decade below the accuracy issue 3 demands
+  (1e-9 rad, 1e-8 rad/s): a real loss of accuracy fails, while a different iteration path on another
+  machine or BLAS build (changes of the order of the Newton tolerance) does not.
 - The simplified model's diagnostic variants deviate on purpose; their deviations are deterministic
   outputs of a linear-algebra pipeline, so they must reproduce to a relative 1e-6 (SVD-based least
   squares on a rank-deficient system is stable to that, not to machine precision).
-- Exudyn converges its Newton iterations to a tolerance, not to roundoff: its errors (~1e-10 rad) may
-  move with the iteration path, so atol is a decade below its issue thresholds (1e-8 rad, 1e-6 rad/s).
+- Exudyn, with and without rods, converges its Newton iterations to a tolerance, not to roundoff: its
+  errors (~1e-11 rad) may move with the iteration path, so atol is a decade below the issue 4 thresholds
+  (1e-8 rad, 1e-6 rad/s).
 - MuJoCo is a soft-constraint time stepper: errors move with the engine's contact/constraint solver
   details, so 5 % relative plus a small absolute floor.
 - ``us_per_sample`` and ``setup_ms`` are never compared (timing is a benchmark's business).
@@ -21,7 +23,6 @@ case and chain with ``results/baseline/metrics.csv``: a value drifts when
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -57,7 +58,7 @@ def tolerances(pipeline: str, variant: str) -> dict[str, Tolerance]:
             "orientation=euler313" not in variant
         return _exact(1e-10, 1e-9, 1e-10) if exact else _relative(1e-6, 1e-10)
     if pipeline == "exudyn":
-        return _exact(1e-9, 1e-7, 1e-9) if "rods=true" in variant else _relative(1e-3, 1e-8)
+        return _exact(1e-9, 1e-7, 1e-9)
     if pipeline == "mujoco":
         return _relative(5e-2, 1e-7)
     return _relative(1e-6, 1e-10)
@@ -99,12 +100,6 @@ def compare(new: pd.DataFrame, old: pd.DataFrame) -> Comparison:
                              "allowed": t.atol + t.rtol * abs(a) if np.isfinite(a) else np.nan})
     drifted = pd.DataFrame(rows, columns=[*keys, "metric", "baseline", "now", "allowed"])
     return Comparison(drifted, missing, failed, len(present))
-
-
-def read_metrics(path: str | Path) -> pd.DataFrame:
-    frame = pd.read_csv(path, keep_default_na=False, na_values=[""], dtype={"message": str, "status": str})
-    frame["message"] = frame["message"].fillna("")
-    return frame
 
 
 def format_report(comparison: Comparison) -> str:

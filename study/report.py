@@ -15,8 +15,9 @@ import numpy as np
 import pandas as pd
 
 from study.figures import make_all
-from study.io import atomic_path
-from study.paths import FIGURES, REPORT, RESULTS
+from study.figures._common import chain_angles_deg
+from study.io import atomic_path, read_metrics
+from study.paths import REPORT, RESULTS
 from study.provenance import provenance
 
 #: Thresholds of the verdicts (the accuracy the issues demand of each exact pipeline).
@@ -40,20 +41,16 @@ def _fmt(x: float) -> str:
     return "n/a" if x is None or not np.isfinite(x) else f"{x:.2e}"
 
 
-def _read_metrics(results: Path) -> pd.DataFrame:
-    return pd.read_csv(results / "sweep" / "metrics.csv", keep_default_na=False, na_values=[""])
-
-
 def _ok(metrics: pd.DataFrame, label: str) -> pd.DataFrame:
     rows = metrics[metrics.label == label]
     return rows[rows.status != "failed"]
 
 
-def _chain_plane_test(rows: pd.DataFrame) -> tuple[float, float]:
-    """On paths along a chain plane (plan = alpha_i or alpha_i + 180), the largest relative arm-rate error
-    of that chain, and the median relative error of the other chains on the same paths."""
+def _chain_plane_test(rows: pd.DataFrame, chain_angles: tuple[float, ...]) -> tuple[float, float]:
+    """On paths along a chain plane (plan = alpha_i or alpha_i + 180, deg), the largest relative arm-rate
+    error of that chain, and the median relative error of the other chains on the same paths."""
     own, others = [], []
-    for chain, alpha in zip((1, 2, 3), (30.0, 150.0, 270.0)):
+    for chain, alpha in zip((1, 2, 3), chain_angles):
         on_plane = rows[rows.plan.isin([alpha, (alpha + 180.0) % 360.0])]
         own += list(on_plane[on_plane.chain == chain].rel_max_omega_error)
         others += list(on_plane[on_plane.chain != chain].rel_max_omega_error)
@@ -62,7 +59,7 @@ def _chain_plane_test(rows: pd.DataFrame) -> tuple[float, float]:
 
 def _platform_rate_claim(extras: pd.DataFrame | None) -> Claim | None:
     """The paper's Figure 5: equal and opposite first and third 3-1-3 platform angle rates."""
-    if extras is None or "platform_angle_rates_0" not in extras:
+    if extras is None or extras.empty or "platform_angle_rates_0" not in extras:
         return None
     rows = extras[extras.label.str.contains("orientation=euler313") & extras.label.str.contains("linsolve")]
     if rows.empty:
@@ -86,7 +83,8 @@ def _platform_rate_claim(extras: pd.DataFrame | None) -> Claim | None:
                  verdict)
 
 
-def claims(metrics: pd.DataFrame, bench: dict | None, extras: pd.DataFrame | None = None) -> list[Claim]:
+def claims(metrics: pd.DataFrame, bench: dict | None, extras: pd.DataFrame | None,
+           chain_angles: tuple[float, ...]) -> list[Claim]:
     out: list[Claim] = []
     labels = set(metrics.label)
 
@@ -129,7 +127,7 @@ def claims(metrics: pd.DataFrame, bench: dict | None, extras: pd.DataFrame | Non
 
     hypothesis = _ok(metrics, PAPER_HYPOTHESIS)
     if len(hypothesis):
-        own, others = _chain_plane_test(hypothesis)
+        own, others = _chain_plane_test(hypothesis, chain_angles)
         out.append(Claim("The chain whose plane the path follows is driven correctly.",
                          f"{PAPER_HYPOTHESIS}: on paths along a chain plane, that chain's largest relative "
                          f"arm-rate error {_fmt(own)}; median of the other chains {_fmt(others)}",
@@ -173,6 +171,11 @@ def claims(metrics: pd.DataFrame, bench: dict | None, extras: pd.DataFrame | Non
     return out
 
 
+def _values(column: pd.Series) -> str:
+    """The distinct values of a column, as text ('0.8' or '0, 20, 45')."""
+    return ", ".join(f"{v:g}" for v in sorted(column.unique()))
+
+
 def _table(frame: pd.DataFrame) -> str:
     cols = list(frame.columns)
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -207,16 +210,16 @@ def _table1(described: dict) -> str:
 
 def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     results, report_dir = Path(results), Path(report_dir)
-    figures = make_all(results, report_dir / "figures")
-    metrics = _read_metrics(results)
+    # Every input first: a missing one stops the report before any figure is redrawn.
+    metrics = read_metrics(results / "sweep" / "metrics.csv")
     bench = json.loads((results / "bench.json").read_text()) if (results / "bench.json").exists() else None
     described = json.loads((results / "paper" / "describe.json").read_text())
     sweep_manifest = json.loads((results / "sweep" / "manifest.json").read_text())
-    comparison = pd.read_csv(results / "sweep" / "paper_comparison.csv") \
-        if (results / "sweep" / "paper_comparison.csv").stat().st_size > 1 else pd.DataFrame()
+    comparison = pd.read_csv(results / "sweep" / "paper_comparison.csv")
     status = pd.read_csv(results / "paper" / "status.csv", keep_default_na=False)
-    extras_path = results / "paper" / "extras.csv"
-    extras = pd.read_csv(extras_path) if extras_path.stat().st_size > 1 else None
+    extras = pd.read_csv(results / "paper" / "extras.csv")
+    chain_angles = chain_angles_deg(results / "sweep" / "manifest.json")
+    figures = make_all(results, report_dir / "figures")
 
     summary = (metrics[metrics.status != "failed"].groupby(["label", "chain"])
                .agg(paths=("plan", "size"), max_dtheta=("max_abs_theta_error", "max"),
@@ -227,10 +230,10 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     for col in ("max_dtheta", "max_domega", "median_rel", "max_rel", "max_residual"):
         summary[col] = summary[col].map(_fmt)
 
-    found = claims(metrics, bench, extras)
+    found = claims(metrics, bench, extras, chain_angles)
     lines = ["# Can the simplified MBS model of the D3S-800 Delta robot be trusted?", "",
              "_Generated by `make report` from the data in `results/`; do not edit by hand._", "",
-             "## The answer in brief", "", *_answer(metrics, found), "",
+             "## The answer in brief", "", *_answer(metrics, found, chain_angles), "",
              "## The question", "",
              "The paper builds a simplified, kinematically driven multibody model of the D3S-800 Delta robot "
              "(11 bodies, 66 absolute coordinates with Euler angles, 63 constraints plus 3 driving "
@@ -245,7 +248,9 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
              "", "## Methods", "",
              f"Sweep: {sweep_manifest['n_cases']} cases (pipeline x variant x path); "
              f"{sweep_manifest['options'].get('preset') or 'custom'} preset. Every path is a straight line "
-             "from home at 0.8 m/s for 0.25 s sampled every 1 ms; the deviation of each chain is measured "
+             f"from home at {_values(metrics.speed)} m/s for {_values(metrics.duration)} s sampled every "
+             f"{_values(1e3 * metrics.dt)} ms, in {metrics.plan.nunique()} plan angles and elevations "
+             f"{_values(metrics.elevation)} deg; the deviation of each chain is measured "
              "against the closed-form loop closure: max |dtheta| (rad), max |domega| (rad/s), and |domega| "
              "relative to the chain's peak rate on that path.", "",
              _table(summary), ""]
@@ -277,7 +282,7 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     return path
 
 
-def _answer(metrics: pd.DataFrame, found: list[Claim]) -> list[str]:
+def _answer(metrics: pd.DataFrame, found: list[Claim], chain_angles: tuple[float, ...]) -> list[str]:
     """The study's conclusion in a few sentences, every number from the metrics."""
     lines = []
     faithful = _ok(metrics, DEFAULT_SIMPLIFIED)
@@ -287,7 +292,7 @@ def _answer(metrics: pd.DataFrame, found: list[Claim]) -> list[str]:
                      f"closure over {len(faithful) // 3} paths. Removing the connecting rods is not what breaks it.")
     hypothesis = _ok(metrics, PAPER_HYPOTHESIS)
     if len(hypothesis):
-        own, others = _chain_plane_test(hypothesis)
+        own, others = _chain_plane_test(hypothesis, chain_angles)
         pattern = ("and, as the paper says, the chain whose plane the path follows stays close" if own < DEVIATES_REL
                    else f"but on every chain: on a path along a chain's plane that chain is still off by up to "
                         f"{_fmt(own)} of its peak rate, so the paper's in-plane pattern is not reproduced")

@@ -28,7 +28,7 @@ from pathlib import Path
 import pandas as pd
 
 from study.errors import StudyError, VariantError
-from study.io import write_csv, write_json
+from study.io import read_metrics, write_csv, write_json
 from study.metrics import METRIC_COLUMNS, chain_metrics, pair_metrics
 from study.params import Robot
 from study.paths import ROOT
@@ -95,6 +95,7 @@ class Case:
 class CaseOutput:
     metrics: pd.DataFrame
     samples: pd.DataFrame
+    options: dict = field(default_factory=dict)  # the pipeline's solver settings (PipelineResult.options)
 
 
 @dataclass
@@ -118,14 +119,22 @@ def short_label(pipeline: str, variant: str) -> str:
     return " ".join([pipeline, *changed])
 
 
+#: The code a case runs (path, pipelines, metrics): a change here invalidates cached cases. The report,
+#: figures and command line are not inputs of a case, so editing them keeps the cache.
+CASE_CODE = ("study/params.py", "study/trajectory.py", "study/loop_closure.py", "study/pipelines.py",
+             "study/result.py", "study/metrics.py", "study/sweep.py", "study/mbs", "study/engines", "models")
+
+
 def code_fingerprint() -> str:
-    """Hash of the study's code and models: a code change invalidates cached cases."""
+    """Hash of the code and model files a case runs (``CASE_CODE``)."""
     h = hashlib.sha256()
-    for folder in (ROOT / "study", ROOT / "models"):
-        for path in sorted(folder.rglob("*")):
-            if path.is_file() and path.suffix in {".py", ".toml", ".xml"}:
-                h.update(str(path.relative_to(ROOT)).encode())
-                h.update(path.read_bytes())
+    for entry in CASE_CODE:
+        path = ROOT / entry
+        files = sorted(path.rglob("*")) if path.is_dir() else [path]
+        for file in files:
+            if file.is_file() and file.suffix in {".py", ".toml", ".xml"}:
+                h.update(str(file.relative_to(ROOT)).encode())
+                h.update(file.read_bytes())
     return h.hexdigest()[:16]
 
 
@@ -148,6 +157,8 @@ def build_cases(choices: list[PipelineChoice], plans: list[float], elevations: l
                 speed: float = PAPER_SPEED, duration: float = PAPER_DURATION, dt: float = PAPER_DT) -> list[Case]:
     """Every choice on every (plan, elevation) path; variants are resolved (and so validated) here,
     before any work is done."""
+    if not (choices and plans and elevations):
+        raise StudyError("no cases: give at least one pipeline, plan angle and elevation")
     cases = []
     for choice in choices:
         variant = tuple(sorted(choice.resolved().items()))
@@ -188,7 +199,7 @@ def run_case(case: Case, robot: Robot) -> CaseOutput:
     samples["plan"] = case.plan
     samples["elevation"] = case.elevation
     return CaseOutput(metrics.reindex(columns=METRICS_COLUMNS[:-1]),
-                      samples.reindex(columns=SAMPLE_COLUMNS[1:]))
+                      samples.reindex(columns=SAMPLE_COLUMNS[1:]), result.options)
 
 
 class _Progress:
@@ -212,16 +223,27 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def _cache_paths(out_dir: Path, key: str) -> tuple[Path, Path]:
+def _cache_paths(out_dir: Path, key: str) -> tuple[Path, Path, Path]:
     folder = out_dir / "cases"
-    return folder / f"{key}.metrics.csv", folder / f"{key}.samples.csv.gz"
+    return folder / f"{key}.metrics.csv", folder / f"{key}.samples.csv.gz", folder / f"{key}.options.json"
 
 
 def _store(out_dir: Path, key: str, output: CaseOutput) -> None:
-    metrics_path, samples_path = _cache_paths(out_dir, key)
-    # The samples first: a case counts as cached only once its metrics file exists.
+    metrics_path, samples_path, options_path = _cache_paths(out_dir, key)
+    # The metrics last: a case counts as cached only once its metrics file exists.
     write_csv(output.samples.assign(case=key).reindex(columns=SAMPLE_COLUMNS), samples_path)
+    write_json(output.options, options_path)
     write_csv(output.metrics.assign(case=key), metrics_path)
+
+
+def _solver_options(out_dir: Path, metrics: pd.DataFrame) -> dict:
+    """The solver settings of each pipeline and variant, as its cases recorded them."""
+    out = {}
+    for key, label in zip(metrics.case, metrics.label):
+        path = _cache_paths(out_dir, key)[2]
+        if label not in out and path.exists():
+            out[label] = json.loads(path.read_text())
+    return out
 
 
 def sweep(cases: list[Case], robot: Robot, out_dir: str | Path, jobs: int = 1, scheduler: str | None = None,
@@ -256,10 +278,8 @@ def sweep(cases: list[Case], robot: Robot, out_dir: str | Path, jobs: int = 1, s
         bar.update(done, failed)
     bar.close()
 
-    metrics = pd.concat([pd.read_csv(_cache_paths(out_dir, key)[0], keep_default_na=False, na_values=[""],
-                                     dtype={"message": str, "status": str}) for key in dict.fromkeys(keys)],
+    metrics = pd.concat([read_metrics(_cache_paths(out_dir, key)[0]) for key in dict.fromkeys(keys)],
                         ignore_index=True)
-    metrics["message"] = metrics["message"].fillna("")
     labels = {pv: short_label(*pv) for pv in set(zip(metrics.pipeline, metrics.variant))}
     metrics.insert(0, "label", [labels[pv] for pv in zip(metrics.pipeline, metrics.variant)])
     write_csv(metrics, out_dir / "metrics.csv")
@@ -273,7 +293,8 @@ def sweep(cases: list[Case], robot: Robot, out_dir: str | Path, jobs: int = 1, s
     seconds = time.monotonic() - start
     failures = sorted({f"{r.pipeline} [{r.variant}] plan {r.plan} elev {r.elevation}: {r.message}"
                        for r in metrics[metrics.status == "failed"].itertuples()})
-    write_json({"kind": "sweep", "options": options or {}, "n_cases": len(cases), "n_run": len(todo),
+    write_json({"kind": "sweep", "options": options or {},
+                "solver_options": _solver_options(out_dir, metrics), "n_cases": len(cases), "n_run": len(todo),
                 "n_cached": len(cases) - len(todo), "n_failed_cases": len(failures), "seconds": seconds,
                 "code_fingerprint": fingerprint, "robot": robot.to_dict(), "units": UNITS,
                 "provenance": provenance()}, out_dir / "manifest.json")
@@ -292,8 +313,9 @@ def paper_comparison(samples: pd.DataFrame) -> pd.DataFrame:
     """Every simplified variant against the typical model (exudyn, rods=true) on each shared path, per
     chain: the paper's Figures 6-7 comparison, as numbers."""
     rows = []
+    columns = ["variant", "plan", "elevation", "chain", "max_abs_theta_difference", "max_abs_omega_difference"]
     if samples.empty:
-        return pd.DataFrame()
+        return pd.DataFrame(columns=columns)
     typical = samples[(samples.pipeline == "exudyn") & samples.variant.str.contains("rods=true")]
     simplified = samples[samples.pipeline == "simplified"]
     for (variant, plan, elevation), group in simplified.groupby(["variant", "plan", "elevation"]):
@@ -305,7 +327,7 @@ def paper_comparison(samples: pd.DataFrame) -> pd.DataFrame:
         pair.insert(0, "plan", plan)
         pair.insert(0, "variant", variant)
         rows.append(pair)
-    return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
+    return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(columns=columns)
 
 
 def _execute(todo: list[tuple[str, Case]], robot: Robot, jobs: int, scheduler: str | None):

@@ -1,5 +1,6 @@
 """The robot file: Table 2 in SI units, validated once with clear errors."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -76,6 +77,6 @@ def test_missing_key_and_file(tmp_path):
 
 
 def test_robot_is_frozen(robot):
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         robot.L = 1.0
     assert math.isclose(math.sin(robot.delta), robot.Lr / 2 / robot.r)

@@ -5,8 +5,8 @@ import pandas as pd
 import pytest
 
 from study import regress
-from study.errors import VariantError
-from study.io import atomic_path
+from study.errors import StudyError, VariantError
+from study.io import atomic_path, read_metrics
 from study.sweep import PipelineChoice, build_cases, parse_range, sweep
 
 SHORT = dict(duration=0.02, dt=1e-3)
@@ -62,8 +62,10 @@ def test_unknown_variant_is_refused_before_any_work(robot, tmp_path):
 def test_range_parsing():
     assert parse_range("0:355:5")[-1] == 355.0 and len(parse_range("0:355:5")) == 72
     assert parse_range("0,20,45") == [0.0, 20.0, 45.0]
-    with pytest.raises(Exception):
+    with pytest.raises(StudyError, match="START:STOP:STEP"):
         parse_range("10:0:5")
+    with pytest.raises(StudyError, match="no cases"):
+        build_cases([PipelineChoice.parse("loop-closure")], parse_range(","), [0.0])
 
 
 def test_atomic_write_leaves_nothing_on_error(tmp_path):
@@ -77,7 +79,7 @@ def test_atomic_write_leaves_nothing_on_error(tmp_path):
 
 def test_regression_flags_drift_missing_and_failed(robot, tmp_path):
     sweep(lc_cases([0.0, 90.0], [45.0]), robot, tmp_path, progress=False)
-    base = regress.read_metrics(tmp_path / "metrics.csv")
+    base = read_metrics(tmp_path / "metrics.csv")
     assert regress.compare(base.copy(), base).ok
     drifted = base.copy()
     drifted.loc[0, "max_abs_omega_error"] = 1e-6  # far above the loop closure's 1e-11 rad/s tolerance
@@ -106,7 +108,39 @@ def test_dask_scheduler_runs_the_same_cases(robot, tmp_path):
 def test_unreachable_scheduler_is_one_line_error(robot, tmp_path, monkeypatch):
     pytest.importorskip("distributed")
     from study import sweep as sweep_module
-    from study.errors import StudyError
     monkeypatch.setattr(sweep_module, "DASK_CONNECT_TIMEOUT_S", 1.0)
     with pytest.raises(StudyError, match="cannot reach the Dask scheduler"):
         sweep(lc_cases([0.0], [0.0]), robot, tmp_path, scheduler="tcp://127.0.0.1:1", progress=False)
+
+
+def test_cache_key_follows_the_inputs(robot):
+    """A changed robot, variant or path is a different case; the same inputs are the same case."""
+    import dataclasses
+
+    from study.sweep import code_fingerprint
+    fingerprint = code_fingerprint()
+    case = lc_cases([30.0], [45.0])[0]
+    other_robot = dataclasses.replace(robot, L=0.371)
+    simplified = build_cases([PipelineChoice.parse("simplified")], [30.0], [45.0])[0]
+    lstsq = build_cases([PipelineChoice.parse("simplified:solver=lstsq")], [30.0], [45.0])[0]
+    assert case.key(robot, fingerprint) == lc_cases([30.0], [45.0])[0].key(robot, fingerprint)
+    assert case.key(robot, fingerprint) != case.key(other_robot, fingerprint)
+    assert case.key(robot, fingerprint) != dataclasses.replace(case, dt=5e-4).key(robot, fingerprint)
+    assert simplified.key(robot, fingerprint) != lstsq.key(robot, fingerprint)
+    assert case.key(robot, fingerprint) != case.key(robot, "another code version")
+
+
+def test_paper_comparison_pairs_simplified_with_the_typical_model():
+    from study.sweep import paper_comparison
+    t = [0.0, 0.001]
+    rows = []
+    for pipeline, variant, omega in (("simplified", "flarm=azimuth", 1.0), ("exudyn", "rods=true", 0.75),
+                                     ("exudyn", "rods=false", 0.0)):
+        for k in t:
+            for chain in (1, 2, 3):
+                rows.append({"pipeline": pipeline, "variant": variant, "plan": 45.0, "elevation": 45.0, "t": k,
+                             "chain": chain, "theta": 0.0, "omega": omega * chain})
+    table = paper_comparison(pd.DataFrame(rows))
+    # only against rods=true: |1.0 - 0.75| * chain
+    assert list(table.max_abs_omega_difference) == [0.25, 0.5, 0.75]
+    assert paper_comparison(pd.DataFrame(columns=["pipeline"])).empty

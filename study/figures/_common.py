@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import math
 from pathlib import Path
 
 import matplotlib
@@ -9,10 +11,16 @@ import matplotlib
 matplotlib.use("Agg")  # no screen: render to files only
 import matplotlib.pyplot as plt  # noqa: E402
 
+from study.io import atomic_path  # noqa: E402
+
 plt.rcParams.update({"figure.dpi": 110, "savefig.dpi": 130, "font.size": 9, "axes.grid": True,
                      "grid.alpha": 0.3, "svg.hashsalt": "delta-study"})
 
-CHAIN_ANGLES_DEG = (30.0, 150.0, 270.0)
+def chain_angles_deg(manifest: Path) -> tuple[float, ...]:
+    """The chain angles (deg) of the robot a result was computed for, from its manifest."""
+    robot = json.loads(Path(manifest).read_text())["robot"]
+    return tuple(round(math.degrees(a), 9) % 360.0 for a in robot["alpha"])
+
 _PALETTE = {"loop-closure": "black", "simplified": "tab:blue", "exudyn": "tab:red", "mujoco": "tab:green"}
 _VARIANT_COLOURS = ("tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 
@@ -29,7 +37,9 @@ def save(fig, out: Path, name: str) -> list[str]:
     paths = []
     for suffix in ("png", "svg"):
         path = out / f"{name}.{suffix}"
-        fig.savefig(path, bbox_inches="tight", metadata={"Date": None} if suffix == "svg" else None)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format=suffix, bbox_inches="tight",
+                        metadata={"Date": None} if suffix == "svg" else None)
         paths.append(str(path))
     plt.close(fig)
     return paths

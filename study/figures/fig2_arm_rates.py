@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from study.figures._common import CHAIN_ANGLES_DEG, colour, plt, save
+from study.figures._common import chain_angles_deg, colour, plt, save
 
 
 def make(results: Path, out: Path) -> dict:
+    chain_angles = chain_angles_deg(results / "paper" / "manifest.json")
     samples = pd.read_csv(results / "paper" / "samples.csv")
     labels = list(dict.fromkeys(samples.label))
     fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), sharex=True)
@@ -30,7 +31,7 @@ def make(results: Path, out: Path) -> dict:
             worst[(label, i)] = float(np.nanmax(error)) if error.notna().any() else float("nan")
         ref = chain[chain.label == "loop-closure"]
         top.plot(ref.t, ref.omega, "k--", lw=1.5, label="loop-closure")
-        top.set_title(f"arm {i} (chain at {CHAIN_ANGLES_DEG[i - 1]:.0f}°)")
+        top.set_title(f"arm {i} (chain at {chain_angles[i - 1]:.0f}°)")
         bottom.set_xlabel("t (s)")
     axes[0, 0].set_ylabel("ω (rad/s)")
     axes[1, 0].set_ylabel("|ω − ω loop closure| (rad/s)")

@@ -24,5 +24,5 @@ def make(results: Path, out: Path) -> dict:
         ax.set_title(f"C_q, orientation={variant}: {pattern.sum()} nonzeros of {n_rows}x{n_cols}", fontsize=8)
         counts[variant] = {"nonzeros": int(pattern.sum()), "shape": [n_rows, n_cols],
                            "density": float(pattern.mean())}
-    fig.suptitle("Sparsity of the simplified model's Jacobian at the initial configuration")
+    fig.suptitle("Structural sparsity of the simplified model's Jacobian C_q (every entry the assembly writes)")
     return {"paths": save(fig, out, "fig4_sparsity"), "counts": counts}

@@ -6,15 +6,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
-from study.figures._common import CHAIN_ANGLES_DEG, plt, save
+from study.figures._common import chain_angles_deg, plt, save
+from study.io import read_metrics
 
 FLOOR = 1e-16  # rad/s: exact zeros drawn at the floor of the log axis
 
 
 def make(results: Path, out: Path, elevation: float = 45.0) -> dict:
-    metrics = pd.read_csv(results / "sweep" / "metrics.csv", keep_default_na=False, na_values=[""])
+    chain_angles = chain_angles_deg(results / "sweep" / "manifest.json")
+    metrics = read_metrics(results / "sweep" / "metrics.csv")
     metrics = metrics[(metrics.elevation == elevation) & (metrics.pipeline != "loop-closure")]
     labels = list(dict.fromkeys(metrics.label))
     n = len(labels)
@@ -31,7 +32,7 @@ def make(results: Path, out: Path, elevation: float = 45.0) -> dict:
                         ms=3, label=f"chain {chain}")
             if (~ok).any():
                 ax.plot(r.plan[~ok], np.full((~ok).sum(), FLOOR), "x", color="red")
-        for angle in CHAIN_ANGLES_DEG:
+        for angle in chain_angles:
             ax.axvline(angle, color="grey", lw=0.8, ls=":")
             ax.axvline((angle + 180) % 360, color="grey", lw=0.5, ls=":", alpha=0.5)
         ax.set_title(label, fontsize=8)

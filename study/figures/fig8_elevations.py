@@ -6,15 +6,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
-from study.figures._common import CHAIN_ANGLES_DEG, colour, plt, save
+from study.figures._common import chain_angles_deg, colour, plt, save
+from study.io import read_metrics
 
 FLOOR = 1e-16  # relative error drawn at the floor of the log axis when exactly zero
 
 
 def make(results: Path, out: Path) -> dict:
-    metrics = pd.read_csv(results / "sweep" / "metrics.csv", keep_default_na=False, na_values=[""])
+    chain_angles = chain_angles_deg(results / "sweep" / "manifest.json")
+    metrics = read_metrics(results / "sweep" / "metrics.csv")
     metrics = metrics[(metrics.pipeline != "loop-closure") & (metrics.status != "failed")]
     elevations = sorted(metrics.elevation.unique())
     if len(elevations) < 2:
@@ -33,7 +34,7 @@ def make(results: Path, out: Path) -> dict:
             ax.semilogy(r.index, np.maximum(r.to_numpy(), FLOOR), ".-", ms=2, lw=1,
                         color=colour(label, labels), label=label)
             worst[f"{label} | elevation {elevation:g}"] = float(r.max())
-        for angle in CHAIN_ANGLES_DEG:
+        for angle in chain_angles:
             ax.axvline(angle, color="grey", lw=0.8, ls=":")
         ax.set_title(f"elevation {elevation:g}°", fontsize=9)
         ax.set_xlabel("plan angle of the path (°)")
