@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from study.mbs import model as mbs
-from study.mbs.solver import Options, solve_trajectory, svd_rank
+from study.mbs.solver import POSITIONS, SOLVERS, Options, solve_trajectory, svd_rank
 from study.params import Robot
 from study.pipelines import resolve_variant
 from study.result import PipelineResult, variant_label
@@ -19,8 +19,8 @@ NAME = "simplified"
 VARIANTS: dict[str, tuple[str, ...]] = {
     "orientation": mbs.ORIENTATIONS,
     "flarm": mbs.FLARMS,
-    "position": ("newton", "integrate"),
-    "solver": ("lu", "lstsq", "linsolve"),
+    "position": POSITIONS,
+    "solver": SOLVERS,
 }
 
 PLATFORM_ANGLES = slice(6 * mbs.PLATFORM + 3, 6 * mbs.PLATFORM + 6)
