@@ -349,10 +349,13 @@ def _caption(name: str, info: dict) -> str:
     if name == "fig1_robot":
         return f"**Figure 1.** The D3S-800 at the start and end of the paper's path ({info['travel_m']:.3f} m)."
     if name == "fig2_arm_rates":
-        worst = info["max_abs_omega_error"]
-        text = "; ".join(f"{k}: {_fmt(v)}" for k, v in worst.items())
-        return ("**Figure 2** (paper Figures 6-7). Arm rates on the paper's path; loop closure dashed. "
-                f"Max |domega| (rad/s): {text}.")
+        by_label: dict[str, list[str]] = {}
+        for key, value in info["max_abs_omega_error"].items():
+            label, _ = key.split(" | ")
+            by_label.setdefault(label, []).append(_fmt(value))
+        text = "; ".join(f"{label}: {' / '.join(v)}" for label, v in by_label.items())
+        return ("**Figure 2** (paper Figures 6-7). Arm rates on the paper's path, the loop closure dashed, and "
+                f"their deviation below. Max abs domega (rad/s) for chains 1 / 2 / 3: {text}.")
     if name == "fig3_platform_rates":
         parts = []
         for k, v in info["peak_rate"].items():
@@ -367,7 +370,7 @@ def _caption(name: str, info: dict) -> str:
                 "along the singular direction; the arm rates are unaffected (Figure 2).")
     if name == "fig4_sparsity":
         text = "; ".join(f"{k}: {v['nonzeros']} nonzeros ({100 * v['density']:.1f} %)" for k, v in info["counts"].items())
-        return f"**Figure 4** (paper Figure 8). Sparsity of C_q: {text}."
+        return f"**Figure 4** (paper Figure 8). Structural sparsity of C_q, per platform parameterization: {text}."
     if name == "fig5_deviation":
         text = "; ".join(f"{k}: max {_fmt(v['max_abs_omega_error'])}, median {_fmt(v['median_abs_omega_error'])} rad/s"
                          + (f", {v['failed_cases']} failed" if v["failed_cases"] else "")
@@ -377,8 +380,10 @@ def _caption(name: str, info: dict) -> str:
         text = "; ".join(f"{k}: {v['us_per_sample']:.1f} us" for k, v in info["bench"].items())
         return f"**Figure 6.** Median cost per sample in one bench run: {text}."
     if name == "fig7_convergence":
-        text = "; ".join(f"{k}: slope {v:.2f}" for k, v in info["theta_slope"].items())
-        return f"**Figure 7.** Error against dt on the paper's path; log-log slope of max |dtheta|: {text}."
+        text = "; ".join(f"{k}: slope {v:.2f}" if v is not None else f"{k}: at solver tolerance at every dt, no slope"
+                         for k, v in info["theta_slope"].items())
+        return (f"**Figure 7.** Error against dt (MuJoCo: its timestep inside 1 ms samples) on the paper's path; "
+                f"log-log slope of max abs dtheta: {text}.")
     if name == "fig8_elevations":
         by_label: dict[str, list[str]] = {}
         for key, value in info["worst_relative"].items():

@@ -12,6 +12,8 @@ import matplotlib.ticker
 
 from study.figures._common import plt, save
 
+SLOPE_FLOOR = 1e-10  # rad: errors below this are Newton tolerance or roundoff, not discretisation
+
 
 def make(results: Path, out: Path) -> dict:
     table = pd.read_csv(results / "convergence" / "dt_convergence.csv", keep_default_na=False, na_values=[""])
@@ -23,9 +25,11 @@ def make(results: Path, out: Path) -> dict:
         dt = worst.index.to_numpy()
         for ax, column in zip(axes, ("theta", "omega")):
             ax.loglog(1e3 * dt, np.maximum(worst[column], 1e-16), "o-", label=choice)
-        good = worst.theta > 1e-14
-        if good.sum() >= 2:
-            slopes[choice] = float(np.polyfit(np.log(dt[good]), np.log(worst.theta[good]), 1)[0])
+        # A slope only means something above the solver's own tolerance; below it the error is noise.
+        if worst.theta.min() > SLOPE_FLOOR:
+            slopes[choice] = float(np.polyfit(np.log(dt), np.log(worst.theta), 1)[0])
+        else:
+            slopes[choice] = None
     axes[0].set_ylabel("max |Δθ| over chains (rad)")
     axes[1].set_ylabel("max |Δω| over chains (rad/s)")
     ticks = sorted(set(1e3 * table.dt))
