@@ -377,3 +377,23 @@ def test_azimuth_linsolve_runs_and_records(robot):
         result = run_pipeline("simplified", robot, path, {"flarm": "azimuth", "solver": "linsolve"})
     assert result.status in ("inconsistent", "non-finite")
     assert np.all(result.rank[np.isfinite(result.cond)] <= 57) and np.all(result.cond > 1e12)
+
+
+def test_regression_non_convergence_is_never_ok(robot):
+    """Guards a reviewed gap: under lstsq a sample that missed tol_residual was marked converged, and a
+    not-converged run could keep the status of a rank report. One Newton iteration per sample cannot
+    reach 1e-11 here: lu raises, lstsq and linsolve record 'not-converged'."""
+    import dataclasses
+
+    from study.errors import SolverError
+    from study.mbs.pipeline import run
+    from study.mbs.solver import Options
+    path = straight_line(robot, duration=0.01)
+    starved = dataclasses.replace(Options(), max_iterations=1, tol_residual=1e-15, tol_estimate=1e-18)
+    with pytest.raises(SolverError, match="did not converge"):
+        run(robot, path, {}, starved)
+    for variant in ({"solver": "lstsq"}, {"solver": "lstsq", "orientation": "euler313"}, {"solver": "linsolve"}):
+        result = run(robot, path, variant, starved)
+        assert result.status == "not-converged", (variant, result.status, result.message)
+        assert "without convergence" in result.message
+

@@ -41,10 +41,12 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options = 
 
     Status: ``ok``; ``rank-deficient`` (lstsq, C_qd rank < 63 somewhere, the system consistent);
     ``singular-unguarded`` (linsolve, pivot rank < 63 or cond estimate above ``max_cond`` somewhere, solved
-    anyway); ``inconsistent`` (lstsq or linsolve, a residual above ``inconsistent_tol``); ``not-converged``;
-    ``non-finite`` (linsolve: an exact zero pivot divided by zero; the NaN / inf samples are kept as they
-    are). Under lu a singular C_qd or a failed Newton raises SolverError instead.
+    anyway); ``inconsistent`` (lstsq or linsolve, a residual above ``inconsistent_tol``); ``not-converged``
+    (a sample missed tol_residual; it outranks a rank report); ``non-finite`` (linsolve: an exact zero pivot
+    divided by zero; the NaN / inf samples are kept as they are). Under lu a singular C_qd or a failed
+    Newton raises SolverError instead. Under ``integrate`` the drift is in the residual and the message.
     """
+    variant = resolve_variant(NAME, variant)
     start = time.perf_counter()
     model = _model(robot, variant, trajectory.position[0])
     setup = time.perf_counter() - start
@@ -89,10 +91,18 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options = 
             kind = "residual" if unguarded else "least-squares residual"
             notes.append(f"{kind} up to {positions}{worst_linear:.3g} (velocities)")
     if not np.all(solution.converged):
-        if status == "ok":
+        # Precedence: an inconsistent system keeps its status (its samples stop at least-squares points);
+        # otherwise a sample that missed tol_residual outranks a rank report.
+        unconverged = int(np.sum(~solution.converged))
+        if status == "inconsistent":
+            notes.append(f"max |C| above tol_residual {options.tol_residual:g} at {unconverged} of "
+                         f"{trajectory.n} samples (least-squares stationary points or max_iterations "
+                         f"{options.max_iterations})")
+        else:
             status = "not-converged"
-        notes.append(f"Newton stopped without convergence at {int(np.sum(~solution.converged))} of "
-                     f"{trajectory.n} samples (max_iterations {options.max_iterations})")
+            notes.append(f"Newton stopped without convergence at {unconverged} of {trajectory.n} samples "
+                         f"(max |C| above tol_residual {options.tol_residual:g} after at most "
+                         f"{options.max_iterations} iterations)")
     if not np.all(finite):
         first = int(np.argmin(finite))
         status = "non-finite"

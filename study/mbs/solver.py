@@ -228,7 +228,8 @@ class TrajectorySolution:
     iterations, factorizations : ndarray of int, shape (n,)
         Newton iterations and factorizations of C_qd per sample.
     converged : ndarray of bool, shape (n,)
-        Newton met tol_residual (always True for ``integrate``).
+        Newton met tol_residual (always True for ``integrate``); False at a least-squares stationary
+        point of an inconsistent system (lstsq) as well as at a plain failure (lstsq, linsolve).
     seconds : float
         Wall time of the per-sample loop.
     """
@@ -310,7 +311,9 @@ def solve_trajectory(model: Model, trajectory: Trajectory, options: Options = Op
                 break
             # accepted on the contraction estimate but the residual is not met: go on from the fresh factors
             factor, ok = _newton(model, data, q, factor, Factor, options, context, counts)
-        if newton and not (ok and (r <= tol or solver == "lstsq")):
+        # Under lstsq an inconsistent system stops at a least-squares stationary point (r > tol): that is
+        # recorded as not converged too, and the pipeline names it (status 'inconsistent').
+        if newton and not (ok and r <= tol):
             converged[k] = False
             if solver == "lu":
                 raise SolverError(f"Newton-Raphson did not converge at t = {t_all[k]:.4f} s: max |C| = {r:.3g} "
