@@ -5,7 +5,7 @@ Two questions of the study (Figure 7): the drift of the paper's 'direct' approac
 ``position=integrate``: explicit integration of the solved velocities, no position correction; its
 position error should fall like dt), and the error of MuJoCo's native soft-constraint stepping against
 its own timestep inside each 1 ms sample (see models/mujoco/README.md). Exudyn's convergence in the
-trajectory dt is recorded beside them.
+trajectory dt is recorded beside them, its raw generalized-alpha velocities and the projected ones.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from study.provenance import provenance
 from study.sweep import PipelineChoice
 from study.trajectory import straight_line
 
-CONVERGENCE_CHOICES = ("simplified:position=integrate", "exudyn")
+CONVERGENCE_CHOICES = ("simplified:position=integrate", "exudyn:velocity=raw", "exudyn")
 DTS = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)  # s: trajectory sample interval
 MUJOCO_TIMESTEPS = (1e-3, 5e-4, 2.5e-4, 1.25e-4)  # s: MuJoCo step inside the 1 ms sample (divisors of it)
 

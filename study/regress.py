@@ -14,7 +14,8 @@ case and chain with ``results/baseline/metrics.csv``: a value drifts when
   squares on a rank-deficient system is stable to that, not to machine precision).
 - Exudyn, with and without rods, converges its Newton iterations to a tolerance, not to roundoff: its
   errors (~1e-11 rad) may move with the iteration path, so atol is a decade below the issue 4 thresholds
-  (1e-8 rad, 1e-6 rad/s).
+  (1e-8 rad, 1e-6 rad/s). Its raw integrator rates (``velocity=raw``) carry an O(dt^2) error of order
+  1e-6 rad/s that is deterministic: relative 1e-3.
 - MuJoCo is a soft-constraint time stepper: errors move with the engine's contact/constraint solver
   details, so 5 % relative plus a small absolute floor.
 - ``us_per_sample`` and ``setup_ms`` are never compared (timing is a benchmark's business).
@@ -58,7 +59,8 @@ def tolerances(pipeline: str, variant: str) -> dict[str, Tolerance]:
             "orientation=euler313" not in variant
         return _exact(1e-10, 1e-9, 1e-10) if exact else _relative(1e-6, 1e-10)
     if pipeline == "exudyn":
-        return _exact(1e-9, 1e-7, 1e-9)
+        # raw generalized-alpha rates carry an O(dt^2) error (~1e-6 rad/s): deterministic, so relative
+        return _exact(1e-9, 1e-7, 1e-9) if "velocity=projected" in variant else _relative(1e-3, 1e-10)
     if pipeline == "mujoco":
         return _relative(5e-2, 1e-7)
     return _relative(1e-6, 1e-10)

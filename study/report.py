@@ -92,9 +92,14 @@ def claims(metrics: pd.DataFrame, bench: dict | None, extras: pd.DataFrame | Non
     if len(typical):
         th, om = typical.max_abs_theta_error.max(), typical.max_abs_omega_error.max()
         verdict = "confirmed" if th < EXACT_THETA and om < EXACT_OMEGA else "not confirmed"
-        out.append(Claim("The typical model (with connecting rods) and the loop closure coincide.",
-                         f"Exudyn, rods: max abs dtheta {_fmt(th)} rad, max abs domega {_fmt(om)} rad/s over "
-                         f"{len(typical) // 3} paths", verdict))
+        measurement = (f"Exudyn, rods, velocities projected onto its constraints: max abs dtheta {_fmt(th)} rad, "
+                       f"max abs domega {_fmt(om)} rad/s over {len(typical) // 3} paths")
+        raw = _ok(metrics, "exudyn velocity=raw")
+        if len(raw):
+            measurement += (f"; its raw generalized-alpha rates: max abs domega {_fmt(raw.max_abs_omega_error.max())} "
+                            f"rad/s (relative {_fmt(raw.rel_max_omega_error.max())})")
+        out.append(Claim("The typical model (with connecting rods) and the loop closure coincide.", measurement,
+                         verdict))
 
     simplified = [l for l in sorted(labels) if l.startswith("simplified")]
     if simplified:
@@ -380,10 +385,10 @@ def _caption(name: str, info: dict) -> str:
         text = "; ".join(f"{k}: {v['us_per_sample']:.1f} us" for k, v in info["bench"].items())
         return f"**Figure 6.** Median cost per sample in one bench run: {text}."
     if name == "fig7_convergence":
-        text = "; ".join(f"{k}: slope {v:.2f}" if v is not None else f"{k}: at solver tolerance at every dt, no slope"
-                         for k, v in info["theta_slope"].items())
+        slope = lambda v: f"{v:.2f}" if v is not None else "none (at solver tolerance)"  # noqa: E731
+        text = "; ".join(f"{k}: theta {slope(v['theta'])}, omega {slope(v['omega'])}" for k, v in info["slopes"].items())
         return (f"**Figure 7.** Error against dt (MuJoCo: its timestep inside 1 ms samples) on the paper's path; "
-                f"log-log slope of max abs dtheta: {text}.")
+                f"log-log slopes of the max errors: {text}.")
     if name == "fig8_elevations":
         by_label: dict[str, list[str]] = {}
         for key, value in info["worst_relative"].items():

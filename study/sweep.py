@@ -310,13 +310,15 @@ UNITS = {"plan": "deg", "elevation": "deg", "speed": "m/s", "duration": "s", "dt
 
 
 def paper_comparison(samples: pd.DataFrame) -> pd.DataFrame:
-    """Every simplified variant against the typical model (exudyn, rods=true) on each shared path, per
-    chain: the paper's Figures 6-7 comparison, as numbers."""
+    """Every simplified variant against the typical model (exudyn, rods=true, velocity=projected) on each
+    shared path, per chain: the paper's Figures 6-7 comparison, as numbers."""
     rows = []
     columns = ["variant", "plan", "elevation", "chain", "max_abs_theta_difference", "max_abs_omega_difference"]
     if samples.empty:
         return pd.DataFrame(columns=columns)
-    typical = samples[(samples.pipeline == "exudyn") & samples.variant.str.contains("rods=true")]
+    # the typical model proper: with rods, velocities projected onto its constraints (the default)
+    typical = samples[(samples.pipeline == "exudyn") & samples.variant.str.contains("rods=true")
+                      & samples.variant.str.contains("velocity=projected")]
     simplified = samples[samples.pipeline == "simplified"]
     for (variant, plan, elevation), group in simplified.groupby(["variant", "plan", "elevation"]):
         other = typical[(typical.plan == plan) & (typical.elevation == elevation)]
@@ -404,6 +406,7 @@ STUDY_CHOICES = (
     "simplified:orientation=euler313,solver=lstsq",
     "exudyn",
     "exudyn:rods=false",
+    "exudyn:velocity=raw",
     "mujoco",
 )
 

@@ -67,7 +67,7 @@ def test_integrator_velocity_error_is_second_order_without_projection(robot):
     errors = []
     for dt in (2e-3, 1e-3):
         trajectory = _short(robot, 45, 45, duration=0.1, dt=dt)
-        result = exudyn_delta.run(robot, trajectory, {"rods": "true"}, Options(velocity_projection=False))
+        result = exudyn_delta.run(robot, trajectory, {"rods": "true", "velocity": "raw"})
         theta, omega = _reference(robot, trajectory)
         assert np.max(np.abs(result.theta - theta)) < THETA_TOL
         errors.append(np.max(np.abs(result.omega - omega)))
@@ -81,7 +81,10 @@ def test_redundant_rods_need_the_singular_tolerant_solver(robot):
     (the idle forearm spins carry their axial inertia), so no setting is needed there."""
     trajectory = _short(robot, 45, 45, duration=0.01)
     strict = Options(ignore_singular_jacobian=False)
-    with pytest.raises(SolverError, match="exudyn"):
+    # EigenDense without ignoreSingularJacobian cannot factor the redundant Newton matrix; Exudyn then
+    # shrinks the step to its minimum and reports (measured): "reduction of step size reached minimum
+    # step size; Newton has been stopped ...". The same model without rods solves (below).
+    with pytest.raises(SolverError, match="Newton has been stopped"):
         exudyn_delta.run(robot, trajectory, {"rods": "true"}, strict)
     result = exudyn_delta.run(robot, trajectory, {"rods": "false"}, strict)
     theta, _ = _reference(robot, trajectory)

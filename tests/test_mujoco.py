@@ -82,10 +82,12 @@ def test_native_agrees_with_loop_closure_on_short_paths(robot, plan, elevation):
 
 def test_paper_path_check_values(robot, paper_path):
     result = run_pipeline("mujoco", robot, paper_path)
-    # Check values of the common brief, printed to 4 (theta, deg) and 6 (omega, rad/s) decimals: the
-    # native error (~2e-8 rad, ~5e-6 of the peak rate) is below their last digit's half-unit.
-    assert np.allclose(np.degrees(result.theta[-1]), [-37.3024, -19.1356, -12.3278], atol=5e-5)
-    assert np.allclose(result.omega[0], [-2.324111, -1.315798, -0.946730], atol=5e-5)
+    # Check values of the common brief, printed to 4 (theta, deg) and 6 (omega, rad/s) decimals: compare
+    # to half a unit of the last digit. theta: the native error at 0.25 s (~2e-8 rad = 1e-6 deg) is far
+    # below 5e-5 deg. omega at t = 0 comes from the assembled initial state (measured error 1e-15 rad/s),
+    # so only the check values' own rounding (< 5e-7) remains.
+    assert np.allclose(np.degrees(result.theta[-1]), [-37.3024, -19.1356, -12.3278], rtol=0, atol=5e-5)
+    assert np.allclose(result.omega[0], [-2.324111, -1.315798, -0.946730], rtol=0, atol=5e-7)
     assert np.max(np.abs(result.platform - paper_path.position)) < 1e-8
 
 

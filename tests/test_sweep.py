@@ -134,13 +134,14 @@ def test_paper_comparison_pairs_simplified_with_the_typical_model():
     from study.sweep import paper_comparison
     t = [0.0, 0.001]
     rows = []
-    for pipeline, variant, omega in (("simplified", "flarm=azimuth", 1.0), ("exudyn", "rods=true", 0.75),
-                                     ("exudyn", "rods=false", 0.0)):
+    for pipeline, variant, omega in (("simplified", "flarm=azimuth", 1.0),
+                                     ("exudyn", "rods=true velocity=projected", 0.75),
+                                     ("exudyn", "rods=true velocity=raw", 0.7), ("exudyn", "rods=false", 0.0)):
         for k in t:
             for chain in (1, 2, 3):
                 rows.append({"pipeline": pipeline, "variant": variant, "plan": 45.0, "elevation": 45.0, "t": k,
                              "chain": chain, "theta": 0.0, "omega": omega * chain})
     table = paper_comparison(pd.DataFrame(rows))
-    # only against rods=true: |1.0 - 0.75| * chain
+    # only against the typical model proper (rods, projected velocities): |1.0 - 0.75| * chain
     assert list(table.max_abs_omega_difference) == [0.25, 0.5, 0.75]
     assert paper_comparison(pd.DataFrame(columns=["pipeline"])).empty

@@ -34,7 +34,7 @@ Solver: Exudyn's generalized-alpha (index 3) with step = the trajectory's dt. In
 the constraints to the Newton tolerance, its velocities carry an O(dt^2) integration error (measured at
 dt = 1 ms: 9.3e-7 rad/s on the paper's path, 5e-5 rad/s on paths at 80 deg elevation), and Exudyn's
 index-2 alternative fails on the redundant model (and drifts in position without rods). So with
-``Options.velocity_projection`` (default) each accepted step ends with a projection of the velocities
+variant ``velocity=projected`` (default) each accepted step ends with a projection of the velocities
 onto Exudyn's own velocity-level constraints C_q(q) qdot + C_t = 0 (``ComputeJacobianAE``,
 ``ComputeAlgebraicEquations(velocityLevel=True)``), least squares; with the platform prescribed that
 fixes qdot uniquely (up to the idle spins), so omega is the exact rate of the realised pose.
@@ -72,6 +72,9 @@ from study.trajectory import Trajectory, straight_line
 VARIANTS: dict[str, tuple[str, ...]] = {
     # true first: the typical model of the paper's Table 1 (left column), the one Adams solved.
     "rods": ("true", "false"),
+    # projected first: Exudyn's index-3 velocities projected onto its own velocity-level constraints after
+    # every step (exact rates of the realised pose); raw: the generalized-alpha velocities as integrated.
+    "velocity": ("projected", "raw"),
 }
 
 #: Exudyn object types -> joint kind reported by ``describe``.
@@ -99,8 +102,10 @@ class Options:
         Jacobian of the redundant typical model.
     ignore_singular_jacobian : bool
         ``linearSolver.ignoreSingularJacobian``: solve the redundant Newton system instead of stopping.
-    velocity_projection : bool
-        End every step with the least-squares projection of the velocities onto C_q qdot + C_t = 0.
+    projection_tolerance : float
+        After each projection, max |C_q qdot + C_t| must be below this (1/s or m/s by row), else
+        SolverError: a rank drop beyond the model's structural redundancy would show here (measured:
+        ~1e-14 with and without rods).
     projection_regularization : float
         The projection solves the normal equations (C_q^T C_q + eps I) dq = C_q^T C_dot by Cholesky, with
         eps = this factor x mean diagonal of C_q^T C_q: the redundant rows of the typical model are
@@ -127,7 +132,7 @@ class Options:
     modified_newton: bool = True
     linear_solver: str = "EigenDense"
     ignore_singular_jacobian: bool = True
-    velocity_projection: bool = True
+    projection_tolerance: float = 1e-9
     projection_regularization: float = 1e-12
     dof_threshold: float = 1e-12
     gravity: float = 9.81
@@ -448,8 +453,19 @@ class _VelocityProjection:
         self.t0 = settings.timeIntegration.startTime
         self.omega_integrator = np.full((n_samples, 3), np.nan)
         self.correction = np.full(n_samples, np.nan)
+        self.velocity_residual = np.full(n_samples, np.nan)
+        self.error: str | None = None
 
     def __call__(self, mbs, t: float) -> bool:
+        # Exudyn replaces an exception raised here by a generic message: keep ours and stop the solve.
+        try:
+            self._project(mbs, t)
+        except Exception as exc:  # reported by run() as a SolverError with this text
+            self.error = f"velocity projection failed at t = {t:.4f} s: {type(exc).__name__}: {exc}"
+            return False
+        return True
+
+    def _project(self, mbs, t: float) -> None:
         k = int(round((t - self.t0) / self.dt))
         for i in range(3):
             self.omega_integrator[k, i] = np.asarray(mbs.GetObjectOutputBody(
@@ -465,7 +481,8 @@ class _VelocityProjection:
         dq = cho_solve(cho_factor(normal, check_finite=False), C_q.T @ C_dot, check_finite=False)
         mbs.systemData.SetODE2Coordinates_t(np.asarray(mbs.systemData.GetODE2Coordinates_t()) - dq)
         self.correction[k] = np.max(np.abs(dq))
-        return True
+        # what is left of the velocity-level constraints after the projection: C_q (qdot - dq) + C_t
+        self.velocity_residual[k] = np.max(np.abs(C_dot - C_q @ dq))
 
 
 def _stored(mbs, sensor, n: int, t: np.ndarray) -> np.ndarray:
@@ -488,6 +505,7 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict,
     """
     options = options or Options()
     rods = variant.get("rods", VARIANTS["rods"][0]) == "true"
+    projected = variant.get("velocity", VARIANTS["velocity"][0]) == "projected"
     n = trajectory.n
     if n < 2:
         raise SolverError("exudyn: the trajectory needs at least two samples (one time step)")
@@ -497,7 +515,7 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict,
         settings = simulation_settings(options, trajectory)
         mbs = model.mbs
         projection = None
-        if options.velocity_projection:
+        if projected:
             projection = _VelocityProjection(model, settings, n, trajectory.dt,
                                              options.projection_regularization, robot.e_t)
             mbs.SetPostStepUserFunction(projection)
@@ -508,9 +526,13 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict,
         try:
             success = solver.SolveSystem(mbs, settings)
         except Exception as exc:  # Exudyn raises its own types (exudyn.SolverError, InternalError, ...)
+            if projection is not None and projection.error:
+                raise SolverError(f"exudyn: {projection.error}") from None
             text = str(exc).strip().splitlines()
             raise SolverError(f"exudyn: {text[0] if text else type(exc).__name__}") from None
         solve_seconds = time.perf_counter() - start
+    if projection is not None and projection.error:
+        raise SolverError(f"exudyn: {projection.error}")
     if not success:
         message = (solver.GetErrorString() or "time integration failed").splitlines()[0]
         raise SolverError(f"exudyn: {message} (t = {mbs.systemData.GetTime():.4f} s)")
@@ -532,15 +554,26 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict,
     residual = np.maximum(gap, np.max(np.abs(platform - trajectory.position), axis=1))
 
     extra = {}
+    message = "generalized-alpha (index 3) velocities as integrated, no projection"
     if projection is not None:
         projection.omega_integrator[0] = omega[0]
         projection.correction[0] = 0.0
+        projection.velocity_residual[0] = 0.0
+        worst = float(np.max(projection.velocity_residual))
+        if not worst <= options.projection_tolerance:
+            raise SolverError(f"exudyn: velocity projection left max |C_q qdot + C_t| = {worst:.3g} "
+                              f"(tolerance {options.projection_tolerance:g}): constraint Jacobian rank-deficient "
+                              "beyond the model's redundancy")
         extra = {"omega_integrator": projection.omega_integrator,
-                 "velocity_correction": projection.correction}
+                 "velocity_correction": projection.correction,
+                 "velocity_residual": projection.velocity_residual}
+        message = (f"velocities projected onto Exudyn's velocity-level constraints after each step (largest "
+                   f"correction {np.max(projection.correction):.3g}, left {worst:.3g}); raw rates in "
+                   "extra['omega_integrator']")
     if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(omega))):
         raise SolverError("exudyn: non-finite arm angles or rates in the solution")
     return PipelineResult("exudyn", dict(variant), t.copy(), theta, omega, platform, residual,
-                          status="ok", message="", setup_seconds=setup_seconds, solve_seconds=solve_seconds,
+                          status="ok", message=message, setup_seconds=setup_seconds, solve_seconds=solve_seconds,
                           options=asdict(options), extra=extra)
 
 
@@ -618,13 +651,13 @@ def dt_convergence(robot: Robot, dts: tuple[float, ...] = (4e-3, 2e-3, 1e-3, 5e-
         One row per (dt, projection, chain): ``max_dtheta`` (rad), ``max_domega`` (rad/s).
     """
     rows = []
-    variant = {"rods": "true" if rods else "false"}
     for dt in dts:
         trajectory = straight_line(robot, dt=dt, **(path or {}))
         theta_ref = inverse_kinematics(robot, trajectory.position)
         omega_ref = arm_rates(robot, trajectory.position, theta_ref, trajectory.velocity)
         for projection in (True, False):
-            result = run(robot, trajectory, variant, Options(velocity_projection=projection))
+            variant = {"rods": "true" if rods else "false", "velocity": "projected" if projection else "raw"}
+            result = run(robot, trajectory, variant)
             d_theta = np.max(np.abs(result.theta - theta_ref), axis=0)
             d_omega = np.max(np.abs(result.omega - omega_ref), axis=0)
             rows += [{"dt": dt, "projection": projection, "chain": i + 1, "max_dtheta": d_theta[i],

@@ -12,7 +12,7 @@ import matplotlib.ticker
 
 from study.figures._common import plt, save
 
-SLOPE_FLOOR = 1e-10  # rad: errors below this are Newton tolerance or roundoff, not discretisation
+SLOPE_FLOOR = 1e-10  # rad, rad/s: errors below this are Newton tolerance or roundoff, not discretisation
 
 
 def make(results: Path, out: Path) -> dict:
@@ -26,10 +26,8 @@ def make(results: Path, out: Path) -> dict:
         for ax, column in zip(axes, ("theta", "omega")):
             ax.loglog(1e3 * dt, np.maximum(worst[column], 1e-16), "o-", label=choice)
         # A slope only means something above the solver's own tolerance; below it the error is noise.
-        if worst.theta.min() > SLOPE_FLOOR:
-            slopes[choice] = float(np.polyfit(np.log(dt), np.log(worst.theta), 1)[0])
-        else:
-            slopes[choice] = None
+        slopes[choice] = {column: float(np.polyfit(np.log(dt), np.log(worst[column]), 1)[0])
+                          if worst[column].min() > SLOPE_FLOOR else None for column in ("theta", "omega")}
     axes[0].set_ylabel("max |Δθ| over chains (rad)")
     axes[1].set_ylabel("max |Δω| over chains (rad/s)")
     ticks = sorted(set(1e3 * table.dt))
@@ -39,4 +37,4 @@ def make(results: Path, out: Path) -> dict:
         ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
     axes[0].legend(fontsize=7)
     fig.suptitle("Error against the loop closure as the sample interval shrinks (paper's path)")
-    return {"paths": save(fig, out, "fig7_convergence"), "theta_slope": slopes}
+    return {"paths": save(fig, out, "fig7_convergence"), "slopes": slopes}
