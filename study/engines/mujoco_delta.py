@@ -251,9 +251,11 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options = 
     ``solve_seconds`` times the per-sample loop only (stepping, or projecting, and copying the state
     out); the loop gaps in ``residual`` are evaluated afterwards from the recorded states.
     """
+    from study.pipelines import resolve_variant  # here: the registry imports this module lazily
+    variant = resolve_variant("mujoco", variant)  # a direct call gets the same validation and defaults
     start = time.perf_counter()
-    rods = variant.get("rods", "true") == "true"
-    method = variant.get("method", "native")
+    rods = variant["rods"] == "true"
+    method = variant["method"]
     dt = trajectory.dt if trajectory.n > 1 else options.max_timestep
     substeps = substeps_per_sample(dt, options)
     delta = build(robot, rods=rods, options=options, dt=dt)
@@ -368,8 +370,7 @@ def timestep_convergence(robot: Robot, trajectory: Trajectory,
 
     theta_ref = inverse_kinematics(robot, trajectory.position)
     omega_ref = arm_rates(robot, trajectory.position, theta_ref, trajectory.velocity)
-    resolved = dict({k: v[0] for k, v in VARIANTS.items()}, **(variant or {}))
-    resolved["method"] = "native"
+    resolved = dict(variant or {}, method="native")
     rows = []
     for timestep in timesteps:
         result = run(robot, trajectory, resolved, replace(options, max_timestep=timestep))
