@@ -153,7 +153,7 @@ def cmd_bench(args) -> int:
     if args.repeats < 1:
         raise StudyError(f"--repeats must be at least 1, got {args.repeats}")
     robot = load_robot(args.robot)
-    names = args.pipeline or _available_pipelines(pipeline_names())
+    names = args.pipeline or pipeline_names()
     out = bench(robot, _trajectory(args, robot), names, repeats=args.repeats)
     if args.out:
         write_json(out, args.out)
@@ -166,44 +166,26 @@ def cmd_bench(args) -> int:
     return 0
 
 
-def _available_pipelines(names: list[str]) -> list[str]:
-    """Pipelines whose module imports (engines not yet built are left out of default lists)."""
-    import importlib
-
-    from study.pipelines import REGISTRY
-    out = []
-    for name in names:
-        try:
-            importlib.import_module(REGISTRY[name].module)
-        except ModuleNotFoundError:
-            continue
-        out.append(name)
-    return out
-
-
 def cmd_table(args) -> int:
     """Per-chain max |d theta| and |d omega| of each pipeline against the loop closure, on one path."""
-    import numpy as np
-
+    from study.metrics import chain_metrics
     from study.params import load_robot
     from study.pipelines import REFERENCE, pipeline_names, run_pipeline
+    from study.sweep import short_label
 
     robot = load_robot(args.robot)
     trajectory = _trajectory(args, robot)
-    names = args.pipeline or _available_pipelines(pipeline_names())
     reference = run_pipeline(REFERENCE, robot, trajectory)
     print(f"path: plan {args.plan} deg, elevation {args.elevation} deg, {args.speed} m/s for "
-          f"{args.duration} s, dt {args.dt} s ({trajectory.n} samples)")
-    print(f"{'pipeline':14s} {'variant':40s} {'chain':>5s} {'max|dtheta| rad':>16s} {'max|domega| rad/s':>18s} "
-          f"{'peak|omega|':>12s} {'us/sample':>10s}")
-    for name in names:
+          f"{args.duration} s, dt {args.dt} s ({trajectory.n} samples); errors against {REFERENCE}")
+    print(f"{'pipeline':28s} {'chain':>5s} {'max|dtheta| rad':>16s} {'max|domega| rad/s':>18s} "
+          f"{'peak|omega|':>12s} {'us/sample':>10s}  status")
+    for name in args.pipeline or pipeline_names():
         result = run_pipeline(name, robot, trajectory)
-        for i in range(3):
-            dth = np.max(np.abs(result.theta[:, i] - reference.theta[:, i]))
-            dom = np.max(np.abs(result.omega[:, i] - reference.omega[:, i]))
-            peak = np.max(np.abs(reference.omega[:, i]))
-            print(f"{name:14s} {result.variant_label:40s} {i + 1:5d} {dth:16.3e} {dom:18.3e} {peak:12.4f} "
-                  f"{result.us_per_sample:10.1f}")
+        label = short_label(result.pipeline, result.variant_label)
+        for row in chain_metrics(result, reference).itertuples():
+            print(f"{label:28s} {row.chain:5d} {row.max_abs_theta_error:16.3e} {row.max_abs_omega_error:18.3e} "
+                  f"{row.peak_omega:12.4f} {result.us_per_sample:10.1f}  {result.status}")
     return 0
 
 
