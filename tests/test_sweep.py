@@ -145,3 +145,24 @@ def test_paper_comparison_pairs_simplified_with_the_typical_model():
     # only against the typical model proper (rods, projected velocities): |1.0 - 0.75| * chain
     assert list(table.max_abs_omega_difference) == [0.25, 0.5, 0.75]
     assert paper_comparison(pd.DataFrame(columns=["pipeline"])).empty
+
+
+def test_regress_command_exits_nonzero_on_drift_and_prints_it(robot, tmp_path, monkeypatch, capsys):
+    """`delta-study regress` end to end on a one-case preset: a clean rerun passes, a baseline with a
+    changed metric makes it print the drift and exit 1."""
+    from study import sweep as sweep_module
+    from study.cli import main
+    from study.io import write_csv
+    tiny = sweep_module.Preset("baseline", (((30.0,), (45.0,)),), choices=("loop-closure",))
+    monkeypatch.setitem(sweep_module.PRESETS, "baseline", tiny)
+    baseline = tmp_path / "baseline"
+    sweep(tiny.cases(), robot, baseline, progress=False)
+    args = ["regress", "--baseline", str(baseline), "--out", str(tmp_path / "rerun")]
+    assert main(args) == 0
+    assert "0 metric values drifted" in capsys.readouterr().out
+    table = read_metrics(baseline / "metrics.csv")
+    table.loc[table.chain == 2, "max_abs_theta_error"] = 1e-6
+    write_csv(table, baseline / "metrics.csv")
+    assert main(args) == 1
+    out = capsys.readouterr().out
+    assert "1 metric values drifted" in out and "max_abs_theta_error" in out
