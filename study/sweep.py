@@ -1,8 +1,8 @@
 """Sweeps: every (pipeline, variant, path) case, its per-chain metrics against the loop closure, cached.
 
 A case is one pipeline with one resolved variant on one straight-line path. Each finished case is cached
-under ``DIR/cases/`` by a hash of its inputs (the case, the robot parameters, the package versions and a
-fingerprint of the study's own code), so an interrupted sweep resumes where it stopped and a rerun with
+under ``DIR/cases/`` by a hash of its inputs (the case, the robot parameters, and a fingerprint of the
+package versions and of the code a case runs), so an interrupted sweep resumes where it stopped and a rerun with
 the same inputs does no work. A case that fails is recorded (``status``, ``message``) and the sweep goes
 on. Tables are written atomically (``study.io``).
 
@@ -82,8 +82,8 @@ class Case:
         return variant_label(dict(self.variant))
 
     def key(self, robot: Robot, fingerprint: str) -> str:
-        payload = {"case": asdict(self), "robot": robot.to_dict(), "packages": package_versions(),
-                   "code": fingerprint}
+        """Hash of the case, the robot and ``fingerprint`` (``code_fingerprint``: code and packages)."""
+        payload = {"case": asdict(self), "robot": robot.to_dict(), "code": fingerprint}
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:20]
 
     def trajectory(self, robot: Robot):
@@ -126,8 +126,8 @@ CASE_CODE = ("study/params.py", "study/trajectory.py", "study/loop_closure.py", 
 
 
 def code_fingerprint() -> str:
-    """Hash of the code and model files a case runs (``CASE_CODE``)."""
-    h = hashlib.sha256()
+    """Hash of the code and model files a case runs (``CASE_CODE``) and of the package versions."""
+    h = hashlib.sha256(json.dumps(package_versions(), sort_keys=True).encode())
     for entry in CASE_CODE:
         path = ROOT / entry
         files = sorted(path.rglob("*")) if path.is_dir() else [path]
@@ -278,6 +278,14 @@ def sweep(cases: list[Case], robot: Robot, out_dir: str | Path, jobs: int = 1, s
         bar.update(done, failed)
     bar.close()
 
+    # A rerun that ran nothing over the same cases keeps the aggregate tables it finds: no work.
+    digest = hashlib.sha256(" ".join(dict.fromkeys(keys)).encode()).hexdigest()[:20]
+    if not todo and _aggregate_is_current(out_dir, digest):
+        metrics = read_metrics(out_dir / "metrics.csv")
+        failures = _failures(metrics)
+        return SweepResult(metrics, out_dir, len(cases), 0, len(cases), len(failures),
+                           time.monotonic() - start, failures)
+
     metrics = pd.concat([read_metrics(_cache_paths(out_dir, key)[0]) for key in dict.fromkeys(keys)],
                         ignore_index=True)
     labels = {pv: short_label(*pv) for pv in set(zip(metrics.pipeline, metrics.variant))}
@@ -291,15 +299,33 @@ def sweep(cases: list[Case], robot: Robot, out_dir: str | Path, jobs: int = 1, s
     write_csv(with_rank, out_dir / "samples.csv.gz", float_format="%.12g")
     write_csv(paper_comparison(samples), out_dir / "paper_comparison.csv")
     seconds = time.monotonic() - start
-    failures = sorted({f"{r.pipeline} [{r.variant}] plan {r.plan} elev {r.elevation}: {r.message}"
-                       for r in metrics[metrics.status == "failed"].itertuples()})
+    failures = _failures(metrics)
     write_json({"kind": "sweep", "options": options or {},
                 "solver_options": _solver_options(out_dir, metrics), "n_cases": len(cases), "n_run": len(todo),
                 "n_cached": len(cases) - len(todo), "n_failed_cases": len(failures), "seconds": seconds,
-                "code_fingerprint": fingerprint, "robot": robot.to_dict(), "units": UNITS,
+                "cases_digest": digest, "code_fingerprint": fingerprint, "robot": robot.to_dict(), "units": UNITS,
                 "provenance": provenance()}, out_dir / "manifest.json")
     return SweepResult(metrics, out_dir, len(cases), len(todo), len(cases) - len(todo), len(failures), seconds,
                        failures)
+
+
+def _failures(metrics: pd.DataFrame) -> list[str]:
+    """One line per failed case."""
+    return sorted({f"{r.pipeline} [{r.variant}] plan {r.plan} elev {r.elevation}: {r.message}"
+                   for r in metrics[metrics.status == "failed"].itertuples()})
+
+
+AGGREGATES = ("metrics.csv", "samples.csv.gz", "paper_comparison.csv", "manifest.json")
+
+
+def _aggregate_is_current(out_dir: Path, digest: str) -> bool:
+    """The aggregate tables exist and were built from exactly these cases (the manifest's digest)."""
+    if not all((out_dir / name).exists() for name in AGGREGATES):
+        return False
+    try:
+        return json.loads((out_dir / "manifest.json").read_text()).get("cases_digest") == digest
+    except (OSError, json.JSONDecodeError):
+        return False
 
 
 UNITS = {"plan": "deg", "elevation": "deg", "speed": "m/s", "duration": "s", "dt": "s", "t": "s",

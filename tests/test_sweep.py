@@ -23,8 +23,16 @@ def test_metrics_rows_cache_and_resume(robot, tmp_path):
     table = pd.read_csv(tmp_path / "metrics.csv")
     assert len(table) == 18 and set(table.chain) == {1, 2, 3}
     assert (table.max_abs_omega_error == 0).all()  # the reference against itself
+    before = {name: (tmp_path / name).stat().st_mtime_ns for name in ("metrics.csv", "samples.csv.gz")}
     again = sweep(cases, robot, tmp_path, progress=False)
     assert again.n_run == 0 and again.n_cached == 6
+    # nothing ran: the aggregate tables are left as they are (no work), and still hold every case
+    assert {name: (tmp_path / name).stat().st_mtime_ns for name in before} == before
+    assert len(again.metrics) == 18
+    # a different set of cases (a subset, all cached) rebuilds the aggregate for exactly those cases
+    subset = sweep(cases[:2], robot, tmp_path, progress=False)
+    assert subset.n_run == 0 and len(pd.read_csv(tmp_path / "metrics.csv")) == 6
+    sweep(cases, robot, tmp_path, progress=False)
     # an interrupted sweep: one case's cache entry is gone, only that case runs again
     next((tmp_path / "cases").glob("*.metrics.csv")).unlink()
     resumed = sweep(cases, robot, tmp_path, progress=False)
