@@ -17,6 +17,8 @@ from study.trajectory import (PAPER_DT, PAPER_DURATION, PAPER_ELEVATION_DEG, PAP
                               straight_line)
 
 EXIT_ERROR = 2
+SWEEP_PLAN_DEFAULT = "0:355:5"  # deg
+SWEEP_ELEVATION_DEFAULT = "45"  # deg
 
 
 class _Parser(argparse.ArgumentParser):
@@ -65,8 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep = sub.add_parser("sweep", help="every pipeline and variant over a grid of paths, with metrics")
     sweep.add_argument("--preset", choices=("report", "baseline"), default=None,
                        help="a named grid and pipeline set of the study (overrides --plan/--elevation/--pipeline)")
-    sweep.add_argument("--plan", default="0:355:5", help="plan angles START:STOP:STEP or a list (deg)")
-    sweep.add_argument("--elevation", default="45", help="elevation angles DEG[,DEG...] (deg)")
+    sweep.add_argument("--plan", default=SWEEP_PLAN_DEFAULT, help="plan angles START:STOP:STEP or a list (deg)")
+    sweep.add_argument("--elevation", default=SWEEP_ELEVATION_DEFAULT, help="elevation angles DEG[,DEG...] (deg)")
     sweep.add_argument("--pipeline", action="append", default=None, metavar="NAME[:KEY=VALUE,...]")
     sweep.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE",
                        help="applied to every chosen pipeline that has KEY")
@@ -197,8 +199,8 @@ def cmd_sweep(args) -> int:
     robot = load_robot(args.robot)
     if args.preset:
         given = [flag for flag, value, default in (
-            ("--pipeline", args.pipeline, None), ("--variant", args.variant, []), ("--plan", args.plan, "0:355:5"),
-            ("--elevation", args.elevation, "45"), ("--speed", args.speed, PAPER_SPEED),
+            ("--pipeline", args.pipeline, None), ("--variant", args.variant, []), ("--plan", args.plan, SWEEP_PLAN_DEFAULT),
+            ("--elevation", args.elevation, SWEEP_ELEVATION_DEFAULT), ("--speed", args.speed, PAPER_SPEED),
             ("--duration", args.duration, PAPER_DURATION), ("--dt", args.dt, PAPER_DT)) if value != default]
         if given:
             raise StudyError(f"--preset fixes the paths, pipelines and variants; drop {given[0]} or the preset")
@@ -218,11 +220,18 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def _baseline_sweep(args, out):
+    """The reduced sweep of the CI regression (preset ``baseline``), run or taken from its cache."""
+    from study import sweep as sw
+    from study.params import load_robot
+
+    return sw.sweep(sw.PRESETS["baseline"].cases(), load_robot(args.robot), out, jobs=args.jobs,
+                    options={"preset": "baseline"})
+
+
 def cmd_regress(args) -> int:
     from study import regress as rg
-    from study import sweep as sw
     from study.io import read_metrics
-    from study.params import load_robot
     from study.paths import BASELINE, RESULTS
 
     baseline_dir = args.baseline or str(BASELINE)
@@ -231,23 +240,19 @@ def cmd_regress(args) -> int:
         old = read_metrics(baseline_file)
     except FileNotFoundError:
         raise StudyError(f"no baseline at {baseline_file}; create one with 'make baseline'") from None
-    result = sw.sweep(sw.PRESETS["baseline"].cases(), load_robot(args.robot), args.out or str(RESULTS / "regress"),
-                      jobs=args.jobs, options={"preset": "baseline"})
+    result = _baseline_sweep(args, args.out or str(RESULTS / "regress"))
     comparison = rg.compare(read_metrics(result.out_dir / "metrics.csv"), old)
     print(rg.format_report(comparison))
     return 0 if comparison.ok else 1
 
 
 def cmd_baseline(args) -> int:
-    from study import sweep as sw
     from study.io import write_csv, write_json
-    from study.params import load_robot
     from study.paths import BASELINE, RESULTS
 
     if not args.reason.strip():
         raise StudyError("--reason must say why the baseline changes")
-    result = sw.sweep(sw.PRESETS["baseline"].cases(), load_robot(args.robot), RESULTS / "regress",
-                      jobs=args.jobs, options={"preset": "baseline"})
+    result = _baseline_sweep(args, RESULTS / "regress")
     failed = result.metrics[result.metrics.status == "failed"]
     if not failed.empty:
         raise StudyError(f"{len(failed) // 3} baseline cases failed; a baseline must not record failures "
