@@ -29,14 +29,14 @@ from typing import TYPE_CHECKING
 
 from study.errors import ParameterError
 from study.paths import MODELS
-from study.trajectory import PathSpec, Trajectory
+from study.delta.trajectory import PathSpec, Trajectory
 
 if TYPE_CHECKING:  # for annotations only: importing them costs pandas
     import pandas as pd
 
-    from study.params import Robot
-    from study.result import PipelineResult
-    from study.spec import PipelineSpec
+    from study.delta.robot import Robot
+    from study.pipelines.result import PipelineResult
+    from study.pipelines.spec import PipelineSpec
 
 __all__ = ["load_robot", "path", "run", "compare", "validate", "pipeline_names", "pipeline_spec", "Validation"]
 
@@ -67,7 +67,7 @@ def load_robot(name_or_path: str | Path | None = None) -> "Robot":
     ParameterError
         A missing or unreadable file, a missing key, a wrong unit, or a geometry that cannot form a Delta.
     """
-    from study.params import load_robot as _load
+    from study.delta.robot import load_robot as _load
 
     if name_or_path is None:
         return _load(None)
@@ -84,7 +84,7 @@ _PATH_FIELDS = tuple(f.name for f in dataclasses.fields(PathSpec))
 
 
 def path(**fields) -> PathSpec:
-    """A path of the platform centre, as the study labels it (``study.trajectory.PathSpec``).
+    """A path of the platform centre, as the study labels it (``study.delta.trajectory.PathSpec``).
 
     Parameters
     ----------
@@ -125,7 +125,7 @@ def path(**fields) -> PathSpec:
 
 
 def _robot(robot) -> "Robot":
-    from study.params import Robot
+    from study.delta.robot import Robot
 
     return robot if isinstance(robot, Robot) else load_robot(robot)
 
@@ -153,7 +153,7 @@ def run(pipeline: str, robot, trajectory, *, options=None, **variant: str) -> "P
         The path (``path(...)``), or an already sampled ``Trajectory`` (t (n,) s; position, velocity,
         acceleration (n, 3) in m, m/s, m/s^2).
     options : object, optional
-        The pipeline's own options object (e.g. ``study.mbs.solver.Options``); None for its defaults.
+        The pipeline's own options object (e.g. ``study.pipelines.simplified.solver.Options``); None for its defaults.
     **variant : str
         Variant overrides, ``key="value"`` (``pipeline_spec(name).variants`` lists them, the default
         first); they update those given in ``pipeline``.
@@ -175,7 +175,7 @@ def run(pipeline: str, robot, trajectory, *, options=None, **variant: str) -> "P
     ParameterError
         A bad robot file or path.
     """
-    from study.cases import PipelineChoice
+    from study.experiments.cases import PipelineChoice
     from study.pipelines import run_pipeline
 
     choice = PipelineChoice.parse(pipeline)
@@ -195,7 +195,7 @@ def compare(result: "PipelineResult", reference: "PipelineResult") -> "pd.DataFr
     Returns
     -------
     pandas.DataFrame
-        Three rows (``chain`` 1..3) with the columns of ``study.metrics.METRIC_COLUMNS``: e.g.
+        Three rows (``chain`` 1..3) with the columns of ``study.experiments.metrics.METRIC_COLUMNS``: e.g.
         ``max_abs_theta_error`` (rad), ``max_abs_omega_error`` and ``rms_omega_error`` (rad/s),
         ``rel_max_omega_error`` (the largest error over the chain's peak |omega| on the path),
         ``peak_omega`` (rad/s), the same for alpha and tau where both compute them (NaN otherwise),
@@ -209,7 +209,7 @@ def compare(result: "PipelineResult", reference: "PipelineResult") -> "pd.DataFr
     """
     import numpy as np
 
-    from study.metrics import chain_metrics
+    from study.experiments.metrics import chain_metrics
 
     if result.n != reference.n or not np.allclose(result.t, reference.t, rtol=0.0, atol=TIME_MATCH_ATOL):
         raise ParameterError(f"compare: {result.pipeline} ({result.n} samples) and {reference.pipeline} "
@@ -274,7 +274,7 @@ def pipeline_names() -> list[str]:
 
 def pipeline_spec(name: str) -> "PipelineSpec":
     """What pipeline ``name`` declares about itself: ``variants`` (each key's values, the default first),
-    ``quantities``, ``summary``, ``stated_accuracy(variant)`` (see ``study.spec.PipelineSpec``). Imports the
+    ``quantities``, ``summary``, ``stated_accuracy(variant)`` (see ``study.pipelines.spec.PipelineSpec``). Imports the
     pipeline's module (and so its engine).
 
     Raises

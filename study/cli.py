@@ -14,7 +14,7 @@ import sys
 import warnings
 
 from study.errors import StudyError
-from study.trajectory import LAWS, PATH_KINDS, PathSpec
+from study.delta.trajectory import LAWS, PATH_KINDS, PathSpec
 
 EXIT_ERROR = 2
 _DEFAULT_PATH = PathSpec()
@@ -59,8 +59,8 @@ def _add_path_args(p: argparse.ArgumentParser, sweep: bool = False) -> None:
 
 def _robot(args):
     """The robot of ``--robot``, carrying ``--payload`` (kg) when one is given."""
-    from study.params import with_payload
-    from study.robots import load as load_robot
+    from study.delta.robot import with_payload
+    from study.delta.library import load as load_robot
     robot = load_robot(args.robot)
     payload = getattr(args, "payload", 0.0)
     return with_payload(robot, payload) if isinstance(payload, float) and payload else robot
@@ -92,8 +92,8 @@ def _path_spec(args, plan: float | None = None, elevation: float | None = None) 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from study.cases import MAX_CASES
-    from study.presets import DEFAULT_ELEVATIONS, DEFAULT_PLANS, PRESETS
+    from study.experiments.cases import MAX_CASES
+    from study.experiments.design import DEFAULT_ELEVATIONS, DEFAULT_PLANS, PRESETS
 
     parser = _Parser(prog="delta-study", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -180,7 +180,7 @@ def _trajectory(args, robot):
 
 
 def cmd_run(args) -> int:
-    from study.cases import path_fields
+    from study.experiments.cases import path_fields
     from study.io import atomic_paths, check_output, dump_csv, dump_json
     from study.pipelines import parse_variant_args, run_pipeline
     from study.provenance import provenance
@@ -209,7 +209,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_describe(args) -> int:
-    from study.robots import load as load_robot
+    from study.delta.library import load as load_robot
     from study.pipelines import describe_pipeline, parse_variant_args
 
     info = describe_pipeline(args.pipeline, load_robot(args.robot), parse_variant_args(args.variant))
@@ -222,7 +222,7 @@ def cmd_describe(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from study.bench import bench
+    from study.experiments.bench import bench
     from study.io import write_json
     from study.pipelines import pipeline_names
 
@@ -277,16 +277,16 @@ def cmd_pipelines(args) -> int:
 
 
 def cmd_robots(args) -> int:
-    from study.robots import describe_robots
+    from study.delta.library import describe_robots
 
     print(describe_robots().to_string(index=False, float_format=lambda x: f"{x:.4g}"))
     return 0
 
 
 def cmd_maps(args) -> int:
-    from study.maps import compute_maps
+    from study.experiments.maps import compute_maps
     from study.paths import RESULTS
-    from study.robots import load, robot_names
+    from study.delta.library import load, robot_names
 
     if args.jobs < 1:
         raise StudyError(f"--jobs must be at least 1, got {args.jobs}")
@@ -301,14 +301,14 @@ def cmd_maps(args) -> int:
 
 def cmd_table(args) -> int:
     """Per-chain max |d theta| and |d omega| of each pipeline against the loop closure, on one path."""
-    from study.metrics import chain_metrics
+    from study.experiments.metrics import chain_metrics
     from study.pipelines import REFERENCE, get_spec, pipeline_names, run_pipeline
 
     robot = _robot(args)
     spec = _path_spec(args)
     trajectory = spec.trajectory(robot)
     reference = run_pipeline(REFERENCE, robot, trajectory)
-    from study.cases import path_label
+    from study.experiments.cases import path_label
     print(f"path: {path_label(spec)} ({trajectory.n} samples); errors against {REFERENCE}")
     print(f"{'pipeline':28s} {'chain':>5s} {'max|dtheta| rad':>16s} {'max|domega| rad/s':>18s} "
           f"{'peak|omega|':>12s} {'us/sample':>10s}  status")
@@ -323,7 +323,7 @@ def cmd_table(args) -> int:
 
 def _given_path_flags(args) -> list[str]:
     """The path and pipeline flags given with a value other than their default (refused with --preset)."""
-    from study.presets import DEFAULT_ELEVATIONS, DEFAULT_PLANS
+    from study.experiments.design import DEFAULT_ELEVATIONS, DEFAULT_PLANS
     d = _DEFAULT_PATH
     defaults = {"pipeline": None, "variant": [], "plan": DEFAULT_PLANS, "elevation": DEFAULT_ELEVATIONS,
                 "path": d.kind, "law": None, "speed": d.speed, "max_samples": d.max_samples, "distance": d.distance, "duration": d.duration,
@@ -333,9 +333,9 @@ def _given_path_flags(args) -> list[str]:
 
 
 def cmd_sweep(args) -> int:
-    from study import presets, sweep as sw
-    from study.cases import build_cases, parse_range
-    from study.robots import load as load_robot
+    from study.experiments import design, sweep as sw
+    from study.experiments.cases import build_cases, parse_range
+    from study.delta.library import load as load_robot
     from study.paths import SWEEP
 
     robots = {}
@@ -348,9 +348,9 @@ def cmd_sweep(args) -> int:
         given = _given_path_flags(args)
         if given:
             raise StudyError(f"--preset fixes the paths, pipelines and variants; drop {given[0]} or the preset")
-        cases = [c for name in robots for c in presets.PRESETS[args.preset].cases(name, max_cases=args.max_cases)]
+        cases = [c for name in robots for c in design.PRESETS[args.preset].cases(name, max_cases=args.max_cases)]
     else:
-        names = args.pipeline or list(presets.STUDY_CHOICES)
+        names = args.pipeline or list(design.STUDY_CHOICES)
         choices = sw.check_choices([sw.PipelineChoice.parse(n) for n in names], args.variant)
         plans = parse_range(args.plan, "--plan")
         elevations = parse_range(args.elevation, "--elevation")
@@ -372,16 +372,16 @@ def cmd_sweep(args) -> int:
 
 def _baseline_sweep(args, out):
     """The reduced sweep of the CI regression (preset ``baseline``), run or taken from its cache."""
-    from study import presets, sweep as sw
-    from study.robots import load as load_robot
+    from study.experiments import design, sweep as sw
+    from study.delta.library import load as load_robot
 
     robot = load_robot(args.robot)
-    return sw.sweep(presets.PRESETS["baseline"].cases(robot.name), robot, out, jobs=args.jobs,
+    return sw.sweep(design.PRESETS["baseline"].cases(robot.name), robot, out, jobs=args.jobs,
                     options={"preset": "baseline"})
 
 
 def cmd_regress(args) -> int:
-    from study import regress as rg
+    from study.experiments import regress as rg
     from study.io import read_metrics
     from study.paths import BASELINE, ResultsDir, SweepDir
 
@@ -407,7 +407,7 @@ def cmd_baseline(args) -> int:
     result = _baseline_sweep(args, ResultsDir().regress.root)
     failed = result.metrics[result.metrics.status == "failed"]
     if not failed.empty:
-        from study.cases import N_CHAINS
+        from study.experiments.cases import N_CHAINS
         raise StudyError(f"{len(failed) // N_CHAINS} baseline cases failed; a baseline must not record failures "
                          f"(first: {failed.iloc[0].message})")
     manifest = json.loads(ResultsDir().regress.manifest.read_text())
@@ -420,8 +420,8 @@ def cmd_baseline(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from study.paper_path import write_paper_data
-    from study.robots import load as load_robot
+    from study.experiments.paper_path import write_paper_data
+    from study.delta.library import load as load_robot
     from study.paths import ResultsDir
 
     out = write_paper_data(load_robot(args.robot), args.out or ResultsDir().paper.root)
@@ -430,8 +430,8 @@ def cmd_paper(args) -> int:
 
 
 def cmd_convergence(args) -> int:
-    from study.convergence import write_convergence
-    from study.robots import load as load_robot
+    from study.experiments.convergence import write_convergence
+    from study.delta.library import load as load_robot
     from study.paths import ConvergenceDir, ResultsDir
 
     folder = ConvergenceDir(args.out) if args.out else ResultsDir().convergence
@@ -441,7 +441,7 @@ def cmd_convergence(args) -> int:
 
 
 def cmd_html(args) -> int:
-    from study.html import write_html
+    from study.report.html import write_html
     from study.paths import REPORT
 
     print(f"html -> {write_html(args.report or REPORT)}")
@@ -450,7 +450,7 @@ def cmd_html(args) -> int:
 
 def cmd_stale(args) -> int:
     from study.paths import ReportDir
-    from study.stale import check_files
+    from study.report.stale import check_files
 
     try:
         found = check_files(args.committed, args.now or ReportDir().report)
@@ -467,7 +467,7 @@ def cmd_stale(args) -> int:
 
 def cmd_report(args) -> int:
     from study.paths import REPORT, RESULTS
-    from study.report import write_report
+    from study.report.writer import write_report
 
     try:
         path = write_report(args.results or RESULTS, args.out or REPORT)

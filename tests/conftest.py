@@ -1,7 +1,7 @@
 import pytest
 
-from study.params import load_robot
-from study.trajectory import straight_line
+from study.delta.robot import load_robot
+from study.delta.trajectory import straight_line
 
 
 @pytest.fixture(scope="session")

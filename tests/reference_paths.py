@@ -4,8 +4,8 @@ import math
 
 import numpy as np
 
-from study.loop_closure import arm_rates, inverse_kinematics
-from study.trajectory import Trajectory, direction
+from study.delta.kinematics import arm_rates, inverse_kinematics
+from study.delta.trajectory import Trajectory, direction
 
 
 def cycloidal_line(robot, plan_deg, elevation_deg, distance=0.2, duration=0.3, dt=1e-3):

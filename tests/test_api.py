@@ -13,7 +13,7 @@ import study
 from study import compare, load_robot, path, pipeline_names, pipeline_spec, run, validate
 from study.errors import ParameterError, UnreachableError, VariantError
 from study.paths import DEFAULT_ROBOT
-from study.trajectory import PathSpec, Trajectory
+from study.delta.trajectory import PathSpec, Trajectory
 
 SHORT = dict(duration=0.02)  # 21 samples at 1 ms: enough to exercise every step, cheap to run
 TINY = dict(duration=0.005)  # 6 samples, for the least-squares variant (30 Newton steps of a 66 x 66 lstsq each)
@@ -137,7 +137,7 @@ def test_every_builtin_pipeline_runs_within_its_stated_accuracy(robot, name):
     table = compare(result, reference)
     accuracy = pipeline_spec(name).stated_accuracy(result.variant)
     assert result.status == "ok" and accuracy is not None
-    # what 'ok' promises (study.spec.Accuracy), each bound the pipeline states
+    # what 'ok' promises (study.pipelines.spec.Accuracy), each bound the pipeline states
     bounds = {"abs_theta": table.max_abs_theta_error, "abs_omega": table.max_abs_omega_error,
               "rel_omega": table.rel_max_omega_error}
     stated = {key: getattr(accuracy, key) for key in bounds if getattr(accuracy, key) is not None}
@@ -158,7 +158,7 @@ def test_pipelines_and_their_specs():
     assert names[0] == "loop-closure" and "simplified" in names
     spec = pipeline_spec("simplified")
     # the API hands out the registry's own spec (the one the sweep and the regression read)
-    from study.mbs.pipeline import SPEC, VARIANTS
+    from study.pipelines.simplified.pipeline import SPEC, VARIANTS
     assert spec is SPEC and dict(spec.variants) == VARIANTS
     assert {"orientation", "flarm", "position", "solver"} <= set(spec.variants)
 

@@ -9,13 +9,13 @@ import pytest
 from scipy.linalg import lapack
 
 from study.errors import SolverError, VariantError
-from study.loop_closure import arm_rates, check_reachable, forearm_vectors, inverse_kinematics
-from study.mbs import compiled
-from study.mbs import model as mbs
-from study.mbs.solver import Options, solve_trajectory
-from study.params import E_Z
+from study.delta.kinematics import arm_rates, check_reachable, forearm_vectors, inverse_kinematics
+from study.pipelines.simplified import compiled
+from study.pipelines.simplified import model as mbs
+from study.pipelines.simplified.solver import Options, solve_trajectory
+from study.delta.robot import E_Z
 from study.pipelines import run_pipeline
-from study.trajectory import Trajectory, direction, straight_line
+from study.delta.trajectory import Trajectory, direction, straight_line
 
 # The issue's accuracy figures against the closed form (issues 3 and 11).
 THETA_TOL = 1e-9    # rad
@@ -252,7 +252,7 @@ def test_pipeline_solver_block_matches_lu(robot, paper_path):
 def test_bench_reports_block_apart_with_spread_and_ratios(robot, paper_path):
     """The bench's JSON: the old fields kept (us_per_sample, ratio_to_bare_solve_66), the spread and the
     first run apart, both exact solvers of the simplified model, the compile of the block kernels."""
-    from study.bench import bench, cases_for
+    from study.experiments.bench import bench, cases_for
 
     keys = [key for key, _, _ in cases_for(["simplified", "loop-closure"])]
     assert keys == ["simplified", "simplified:solver=lu", "loop-closure"]  # block is the default
@@ -286,7 +286,7 @@ def test_second_variation_matches_finite_differences_and_gamma(model, layout, se
 
 def test_error_estimates_are_the_solver_modules_formulas(robot):
     """dq = C_qd^-1 C(q), dqdot = -C_qd^-1 B(qdot, dq), dqddot = -C_qd^-1 [B(qddot, dq) + 2 B(qdot, dqdot)]
-    (study.mbs.solver's first-order estimates), recomputed with dense solves of model.py's C_qd and this
+    (study.pipelines.simplified.solver's first-order estimates), recomputed with dense solves of model.py's C_qd and this
     module's C (tested against model.py's apart: the two agree to ~1e-17 per row, which is ~1 % of a
     dq of 1e-14 after a converged sample, so the formulas are checked on one C). Relative 1e-9: a dense
     and a block solve agree to ~cond eps = 3e-14."""

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from study import dynamics
-from study import loop_closure as lc
+from study.delta import dynamics
+from study.delta import kinematics as lc
 from study.errors import UnreachableError
-from study.params import E_Z, Inertia
-from study.trajectory import Trajectory
+from study.delta.robot import E_Z, Inertia
+from study.delta.trajectory import Trajectory
 
 
 # ---- an analytic cycloidal rest-to-rest line, P(t), V(t), A(t) at any t ----
@@ -218,7 +218,7 @@ def test_mass_model_is_read_in_si_and_written_to_manifests(robot, tmp_path):
     assert (I.gravity, I.arm_mass, I.arm_com, I.arm_inertia, I.forearm_mass, I.rod_mass, I.platform_mass) == (
         9.81, 1.2, 0.15, 0.06, 0.18, 0.02, 0.6)
     assert robot.to_dict()["inertia"]["platform_mass"] == 0.6
-    from study.params import load_robot
+    from study.delta.robot import load_robot
     mm = load_robot(robot_file(tmp_path, 'value = 0.15, unit = "m"', 'value = 150, unit = "mm"'))
     assert mm.inertia.arm_com == pytest.approx(0.15, rel=1e-15)
     start = robot_file(tmp_path).read_text().index("[inertia]")
@@ -237,7 +237,7 @@ def test_mass_model_is_read_in_si_and_written_to_manifests(robot, tmp_path):
 ])
 def test_bad_mass_model_is_a_one_line_error(tmp_path, old, new, match):
     from study.errors import ParameterError
-    from study.params import load_robot
+    from study.delta.robot import load_robot
     with pytest.raises(ParameterError, match=match) as info:
         load_robot(robot_file(tmp_path, old, new))
     assert "\n" not in str(info.value)
@@ -245,7 +245,7 @@ def test_bad_mass_model_is_a_one_line_error(tmp_path, old, new, match):
 
 def test_payload_adds_to_the_platform(robot):
     from study.errors import ParameterError
-    from study.params import with_payload
+    from study.delta.robot import with_payload
     heavy = with_payload(robot, 2.0)
     assert heavy.inertia.platform_mass == pytest.approx(robot.inertia.platform_mass + 2.0)
     assert heavy.inertia.arm_mass == robot.inertia.arm_mass and heavy.L == robot.L

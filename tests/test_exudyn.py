@@ -11,12 +11,12 @@ import weakref
 import numpy as np
 import pytest
 
-from study.engines import exudyn_delta
-from study.engines.exudyn_delta import Options, initial_states
+from study.pipelines.exudyn import pipeline as exudyn_delta
+from study.pipelines.exudyn.pipeline import Options, initial_states
 from study.errors import SolverError
-from study.loop_closure import arm_rates, inverse_kinematics
+from study.delta.kinematics import arm_rates, inverse_kinematics
 from study.pipelines import describe_pipeline, run_pipeline
-from study.trajectory import Trajectory, straight_line
+from study.delta.trajectory import Trajectory, straight_line
 from paper_values import OMEGA_0
 from reference_paths import cycloidal_line
 

@@ -1,5 +1,5 @@
 """Pipeline ``exudyn``, actuator torques (issue 12): the typical model with the study's mass model against
-the closed-form reference torques (``study.dynamics.reference_torques``, an independent implementation:
+the closed-form reference torques (``study.delta.dynamics.reference_torques``, an independent implementation:
 virtual power on the closed-form kinematics; Exudyn: its own rigid bodies, mass matrix, forces and
 constraint Jacobian).
 
@@ -12,10 +12,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from study.dynamics import reference_torques
-from study.engines import exudyn_delta
-from study.engines.exudyn_delta import Options, arm_motion
-from study.trajectory import PathSpec
+from study.delta.dynamics import reference_torques
+from study.pipelines.exudyn import pipeline as exudyn_delta
+from study.pipelines.exudyn.pipeline import Options, arm_motion
+from study.delta.trajectory import PathSpec
 
 # Issue 12's figure for exudyn: within 1e-6 of each chain's peak |tau| (measured 3-4e-9 with rods, the
 # forearms' and rods' tiny axial inertia, below 1e-9 without rods).

@@ -1,4 +1,4 @@
-"""The HTML report (``study/html.py``): the claims first, a table of contents, tables and figures inside the
+"""The HTML report (``study/report/html.py``): the claims first, a table of contents, tables and figures inside the
 one file, nothing loaded from outside; and, where a Chromium is installed, what a real browser draws."""
 
 import base64
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from study.errors import StudyError
-from study.html import claims_first, write_html
+from study.report.html import claims_first, write_html
 
 #: The pick-and-place cycle of the paper step through a few cheap choices (the full set takes ~15 s).
 SMALL_CYCLE = ("loop-closure", "simplified", "lumped-mass")
@@ -180,10 +180,10 @@ def test_errors_name_what_is_missing(tmp_path, small_report):
 def generated_report(robot, tmp_path_factory) -> Path:
     """A small study's real report (as in test_report.py): two short paths, two pipelines (the figures are
     most of its ~5 s)."""
-    from study.cases import PipelineChoice, build_cases, line_paths
-    from study.paper_path import write_paper_data
-    from study.report import write_report
-    from study.sweep import sweep
+    from study.experiments.cases import PipelineChoice, build_cases, line_paths
+    from study.experiments.paper_path import write_paper_data
+    from study.report.writer import write_report
+    from study.experiments.sweep import sweep
 
     tmp = tmp_path_factory.mktemp("html")
     results = tmp / "results"

@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from study import loop_closure as lc
-from study.trajectory import straight_line
+from study.delta import kinematics as lc
+from study.pipelines import loop_closure as loop_closure_pipeline
+from study.delta.trajectory import straight_line
 from paper_values import OMEGA_0, OMEGA_0_ATOL, THETA_END_DEG, THETA_END_DEG_ATOL
 
 
@@ -64,7 +65,7 @@ def test_path_along_a_chain_plane_keeps_others_symmetric(robot):
 def random_rest_to_rest_paths(robot, count, seed):
     """Seeded rest-to-rest lines (random start inside the workspace, direction, law, distance, duration)
     that stay well inside the workspace: each as a function t -> (P, v, a) and its duration."""
-    from study.trajectory import REST_TO_REST_LAWS, Trajectory, motion_law
+    from study.delta.trajectory import REST_TO_REST_LAWS, Trajectory, motion_law
     rng = np.random.default_rng(seed)
     paths = []
     while len(paths) < count:
@@ -128,7 +129,7 @@ def test_arm_accelerations_match_finite_differences_of_omega_and_theta(robot):
 
 def test_constant_speed_line_has_finite_arm_accelerations(robot, paper_path):
     # P has a = 0 but the arms accelerate: alpha is the velocity-product term alone.
-    result = lc.run(robot, paper_path, {})
+    result = loop_closure_pipeline.run(robot, paper_path, {})
     assert result.alpha.shape == (251, 3) and np.isfinite(result.alpha).all()
     h = 1e-3  # the path's own samples: central differences, error dt^2/6 |omega'''| (measured 2.3e-5
     # rad/s^2; peak |alpha| 4.1, so an error of 0.01 % of alpha, 4e-4, would fail)
@@ -141,14 +142,14 @@ def test_arm_accelerations_on_a_csv_path_follow_its_spline(robot, tmp_path):
     # A user's path: alpha from the spline's accelerations must be the derivative of omega from the
     # spline's velocities, piece by piece (the spline is C2; its jerk jumps at the knots, so samples whose
     # difference stencil spans a knot are left out).
-    from study.trajectory import from_csv, line
+    from study.delta.trajectory import from_csv, line
     exact = line(robot, "cycloidal", plan=1.0, elevation=-0.3, distance=0.15, duration=0.3, dt=5e-3)
     file = tmp_path / "user.csv"
     file.write_text("t,x,y,z\n" + "".join(f"{t!r},{x!r},{y!r},{z!r}\n" for t, (x, y, z)
                                           in zip(exact.t.tolist(), exact.position.tolist())))
     dt = 1e-5
     path = from_csv(str(file), dt=dt)
-    result = lc.run(robot, path, {})
+    result = loop_closure_pipeline.run(robot, path, {})
     k = np.arange(2, path.n - 2)
     knots = np.round(path.t[k] / 5e-3)
     clear = np.abs(path.t[k] - knots * 5e-3) > 2.5 * dt
@@ -159,7 +160,7 @@ def test_arm_accelerations_on_a_csv_path_follow_its_spline(robot, tmp_path):
     roundoff = 1e-15 * np.abs(result.omega).max() / dt
     assert np.all(np.abs(result.alpha[k] - fd1) <= 2 * truncation + roundoff + 1e-12)
     # ...and close to the exact path's: the spline's acceleration error (not-a-knot ends) is the bound.
-    exact_alpha = lc.run(robot, exact, {}).alpha
+    exact_alpha = loop_closure_pipeline.run(robot, exact, {}).alpha
     assert np.abs(result.alpha[::500] - exact_alpha).max() < 0.05 * np.abs(exact_alpha).max()
 
 
@@ -240,7 +241,7 @@ def boundary_distance(robot, p0, u):
 def test_paths_ending_close_to_the_boundary_are_never_silently_ok(robot):
     """Property over seeded random lines from random starts that end 1e-6..1e-9 m inside the boundary."""
     from study.errors import UnreachableError
-    from study.trajectory import direction
+    from study.delta.trajectory import direction
     rng = np.random.default_rng(21)
     outcomes = []
     for _ in range(30):
@@ -295,7 +296,7 @@ def test_inverse_kinematics_is_on_the_elbow_out_branch_everywhere(robot):
 
 def test_branch_is_continuous_through_the_base_plane(robot):
     # Issue 13's "inner knee above the base plane": the knee farther from the axis switches root at z = 0.
-    from study.trajectory import Trajectory
+    from study.delta.trajectory import Trajectory
     n, rho = 401, 0.7
     z = np.linspace(-0.1, 0.1, n)
     P = np.column_stack([np.full(n, rho * math.cos(math.radians(30))), np.full(n, rho * math.sin(math.radians(30))), z])
@@ -303,7 +304,7 @@ def test_branch_is_continuous_through_the_base_plane(robot):
     v = np.tile([0.0, 0.0, 1.0], (n, 1))
     path = Trajectory(t, P, v, np.zeros_like(P))
     lc.check_reachable(robot, path, cond_flag=np.inf)
-    result = lc.run(robot, path, {})
+    result = loop_closure_pipeline.run(robot, path, {})
     step = np.abs(np.diff(result.theta, axis=0))
     # Consecutive samples move by the rates times dt (to first order; 1 % for the curvature over 0.5 ms).
     assert np.all(step <= 1.01 * np.maximum(np.abs(result.omega[1:]), np.abs(result.omega[:-1])) * 5e-4 + 1e-12)
@@ -316,7 +317,7 @@ def test_branch_is_continuous_through_the_base_plane(robot):
 
 def test_path_leaving_the_workspace_between_samples_is_refused(robot):
     from study.errors import UnreachableError
-    from study.trajectory import Trajectory, direction
+    from study.delta.trajectory import Trajectory, direction
     u = direction(math.radians(10), 0.0)
     lo = boundary_distance(robot, robot.home, u)
     # Out and back within one 10 ms interval: both samples 1 mm inside, the cubic through them peaks

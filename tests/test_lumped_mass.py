@@ -6,11 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from study import dynamics, lumped_mass
-from study import loop_closure as lc
+from study.delta import dynamics
+from study.pipelines import lumped_mass
+from study.delta import kinematics as lc
 from study.errors import ParameterError, VariantError
-from study.params import Inertia
-from study.trajectory import Trajectory
+from study.delta.robot import Inertia
+from study.delta.trajectory import Trajectory
 from test_dynamics import cycloid, random_paths, torques_along
 
 

@@ -10,12 +10,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from study.loop_closure import arm_rates, inverse_kinematics
-from study.maps import (DEVIATION_VARIANT, MapOptions, compute_maps, jacobian_measures, maps_dir,
+from study.delta.kinematics import arm_rates, inverse_kinematics
+from study.experiments.maps import (DEVIATION_VARIANT, MapOptions, compute_maps, jacobian_measures, maps_dir,
                         working_height)
 from study.pipelines import run_pipeline
-from study.robots import load
-from study.trajectory import straight_line
+from study.delta.library import load
+from study.delta.trajectory import straight_line
 
 #: A tiny map: 9 x 9 points per slice, 3 x 3 deviation points (5 runs or so), a coarse pre-pass.
 TINY = MapOptions(points=9, deviation_points=3, prepass_points=61, height_points=60)
@@ -113,7 +113,7 @@ def test_compute_maps_writes_tidy_tables_and_a_manifest(tiny_maps):
 
 
 def test_figures_read_the_maps_and_quote_them(tiny_maps, tmp_path):
-    from study.figures import fig9_workspace, fig14_deviation_map
+    from study.report.figures import fig9_workspace, fig14_deviation_map
     results, _ = tiny_maps
     data = fig9_workspace.make(results, tmp_path / "figures")
     workspace = pd.read_csv(maps_dir(results, "d3s800").workspace)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from study.metrics import chain_metrics
-from study.result import PipelineResult
+from study.experiments.metrics import chain_metrics
+from study.pipelines.result import PipelineResult
 
 
 def make(theta, omega, residual=None, platform=None, extra=None):

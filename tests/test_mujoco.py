@@ -7,13 +7,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from study.engines import mjcf
-from study.engines import mujoco_delta as md
+from study.pipelines.mujoco import mjcf
+from study.pipelines.mujoco import pipeline as md
 from study.errors import ParameterError, SolverError, UnreachableError
-from study.loop_closure import arm_rates, check_reachable, inverse_kinematics
-from study.params import LENGTH_KEYS
+from study.delta.kinematics import arm_rates, check_reachable, inverse_kinematics
+from study.delta.robot import LENGTH_KEYS
 from study.pipelines import describe_pipeline, run_pipeline
-from study.trajectory import Trajectory, direction, straight_line
+from study.delta.trajectory import Trajectory, direction, straight_line
 from paper_values import OMEGA_0, OMEGA_0_ATOL
 from reference_paths import cycloidal_line
 
@@ -42,7 +42,7 @@ def test_rig_loads_and_qpos0_is_the_assembled_home_pose():
 
 def test_sites_sit_on_the_paper_geometry_at_a_closed_pose(robot):
     # Independent of the pipeline read-out: after assembly at some P, the MJCF's joint sites must be
-    # the points b_ij, c_ij of study.params for the loop-closure theta (1e-9 m: assembly to 1e-12 m).
+    # the points b_ij, c_ij of study.delta.robot for the loop-closure theta (1e-9 m: assembly to 1e-12 m).
     delta = md.build(robot)
     P = robot.home + np.array([0.05, -0.08, 0.12])
     md.assemble(delta, P, np.zeros(3), md.Options())
@@ -121,9 +121,9 @@ def test_describe_counts_come_from_the_model(robot):
 
 
 def test_timestep_convergence_error_falls_with_the_step(robot):
-    """Through the pipeline face with options (study.convergence): the soft-constraint lag falls with the
+    """Through the pipeline face with options (study.experiments.convergence): the soft-constraint lag falls with the
     step; 4 x smaller steps must at least halve the worst rate error (first order or better)."""
-    from study.convergence import mujoco_timestep_convergence
+    from study.experiments.convergence import mujoco_timestep_convergence
     table = mujoco_timestep_convergence(robot, timesteps=(1e-3, 2.5e-4))
     worst = table.groupby("dt").max_abs_omega_error.max()
     assert worst[2.5e-4] < 0.5 * worst[1e-3]
@@ -272,8 +272,8 @@ def test_an_engine_refusal_is_a_one_line_solver_error(robot):
 
 # ---- drive=arms: the robot with its masses, torques from MuJoCo's own dynamics (issue 12) ----
 
-from study.loop_closure import run as loop_closure_run  # noqa: E402
-from study.trajectory import PathSpec  # noqa: E402
+from study.pipelines.loop_closure import run as loop_closure_run  # noqa: E402
+from study.delta.trajectory import PathSpec  # noqa: E402
 
 ARMS = {"method": "projected", "rods": "true", "drive": "arms"}
 
@@ -289,7 +289,7 @@ def _tau_errors(result, reference):
 ], ids=["line", "cycle"])
 def test_inverse_dynamics_at_consistent_states_is_the_reference_torque(robot, spec):
     """MuJoCo's own M, bias and efc_J (mj_inverse with constraints off, reactions by least squares) against
-    the closed form of study.dynamics (virtual power, an independent derivation), on paths no other test
+    the closed form of study.delta.dynamics (virtual power, an independent derivation), on paths no other test
     uses. Issue 12's figure is 1e-3 of the chain's peak; measured ~1e-11 (roundoff of the least squares;
     the forearms' 1e-12 kg m^2 axial inertia adds 1e-13), so 1e-9 still fails on any modelling error (a
     missing rod mass is 1e-3, a wrong arm inertia more)."""
@@ -307,7 +307,7 @@ def test_inverse_dynamics_at_consistent_states_is_the_reference_torque(robot, sp
 def test_inverse_dynamics_without_rods_is_the_reference_without_rods(robot):
     """Without rods the forearm spins are idle (a null space of efc_J): the minimum-norm accelerations and
     the least-squares reactions still give the torques of the mass model without the rods' mass."""
-    from study.dynamics import reference_torques
+    from study.delta.dynamics import reference_torques
     trajectory = PathSpec(law="cycloidal", distance=0.15, duration=0.2, plan=300, elevation=10,
                           dt=4e-3).trajectory(robot)
     ref = loop_closure_run(robot, trajectory, {})
@@ -386,7 +386,7 @@ def test_forearm_axial_inertia_changes_the_torques_in_proportion(robot):
 def test_inverse_dynamics_with_a_payload(robot):
     """A 2 kg payload (``with_payload``) goes into the platform's point mass of the MJCF: the torques follow
     the closed form with the payload to the same 1e-9 of the peak, and differ from those without it."""
-    from study.params import with_payload
+    from study.delta.robot import with_payload
     loaded = with_payload(robot, 2.0)
     trajectory = PathSpec(kind="cycle", law="cycloidal", plan=100, duration=0.5, dt=1e-2).trajectory(robot)
     reference = loop_closure_run(loaded, trajectory, {})

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from study.dynamics import reference_torques
-from study.engines import mjcf
+from study.delta.dynamics import reference_torques
+from study.pipelines.mujoco import mjcf
 
 SCENE = mjcf.MUJOCO_MODELS / mjcf.SCENE_FILE
 
@@ -23,7 +23,7 @@ def scene():
 
 
 def test_committed_files_are_what_the_generator_writes(robot):
-    # The TOML is the single source of truth: regenerate with `python -m study.engines.mjcf`.
+    # The TOML is the single source of truth: regenerate with `python -m study.pipelines.mujoco.mjcf`.
     for name, text in mjcf.model_files(robot).items():
         assert (mjcf.MUJOCO_MODELS / name).read_text() == text, f"{name} is stale"
 
@@ -46,7 +46,7 @@ def test_home_keyframe_satisfies_the_loop_constraints(scene):
 
 def test_home_servo_setpoints_hold_the_static_torques(robot, scene):
     """At the keyframe at rest, MuJoCo's inverse dynamics (constraints off, reactions projected out by
-    least squares on efc_J) must need exactly the closed-form static torques of study.dynamics, which the
+    least squares on efc_J) must need exactly the closed-form static torques of study.delta.dynamics, which the
     keyframe's servo setpoints supply (kp ctrl). Roundoff level: 1e-9 N m on torques of ~4 N m."""
     model, data = scene
     mujoco.mj_resetDataKeyframe(model, data, 0)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from study.errors import ParameterError
-from study.params import LENGTH_KEYS, LENGTH_MAX, ROBOT_FILE_MAX_BYTES, load_robot
+from study.delta.robot import LENGTH_KEYS, LENGTH_MAX, ROBOT_FILE_MAX_BYTES, load_robot
 
 TOML = """
 [robot]

@@ -8,7 +8,7 @@ import pytest
 from numpy.polynomial import Polynomial
 
 from study.errors import ParameterError
-from study.trajectory import (REST_TO_REST_LAWS, PathSpec, from_csv, line, motion_law, peak_acceleration,
+from study.delta.trajectory import (REST_TO_REST_LAWS, PathSpec, from_csv, line, motion_law, peak_acceleration,
                               pick_and_place_cycle)
 
 #: The laws' textbook polynomial coefficients (lowest power first), typed in from the formulas, not the code.

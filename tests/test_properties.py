@@ -25,12 +25,12 @@ from hypothesis import HealthCheck, assume, event, example, given, settings  # n
 from hypothesis import strategies as st  # noqa: E402
 
 from study.errors import ParameterError, StudyError, UnreachableError  # noqa: E402
-from study.loop_closure import (arm_accelerations, arm_rates, check_reachable, discriminant,  # noqa: E402
+from study.delta.kinematics import (arm_accelerations, arm_rates, check_reachable, discriminant,  # noqa: E402
                                 inverse_kinematics)
-from study.params import LENGTH_KEYS, load_robot  # noqa: E402
+from study.delta.robot import LENGTH_KEYS, load_robot  # noqa: E402
 from study.pipelines import get_spec, run_pipeline  # noqa: E402
-from study.trajectory import Trajectory, direction  # noqa: E402
-from study.trajectory import line as trajectory_line  # noqa: E402
+from study.delta.trajectory import Trajectory, direction  # noqa: E402
+from study.delta.trajectory import line as trajectory_line  # noqa: E402
 
 BASE = load_robot()
 #: The pipelines that state an accuracy for their default variant (the exact ones).
@@ -47,7 +47,7 @@ def scaled_robot(scales: tuple[float, ...]):
 
 
 def line(robot, law: str, plan_deg: float, elevation_deg: float, speed: float, samples: int) -> Trajectory:
-    """A straight line from home (``study.trajectory.line``): constant speed, or cycloidal rest-to-rest over
+    """A straight line from home (``study.delta.trajectory.line``): constant speed, or cycloidal rest-to-rest over
     the same distance, ``samples`` samples at DT."""
     duration = DT * (samples - 1)
     return trajectory_line(robot, law, math.radians(plan_deg), math.radians(elevation_deg), speed=speed,
@@ -237,14 +237,14 @@ def test_near_the_boundary_ok_keeps_its_word(name):
 def test_the_branch_case_above_the_base_plane(name):
     """Issue 13: above the base plane, far off axis, an implementation that picks the knee by 'outside the
     cylinder through the base joints' takes the other root (theta jumps to about -theta). The closed form
-    keeps the elbow-out branch (study.loop_closure.branch_indicator > 0); every exact pipeline, assembled
+    keeps the elbow-out branch (study.delta.kinematics.branch_indicator > 0); every exact pipeline, assembled
     from it, must agree with it there within its stated accuracy, or refuse, or say so. The start
     (0, 0.8, 0.01) m is above the base plane with two arms at -154 deg."""
-    from study.trajectory import PathSpec
+    from study.delta.trajectory import PathSpec
     trajectory = PathSpec(start=(0.0, 0.8, 0.01), plan=0.0, elevation=-30.0, law="cycloidal", distance=0.02,
                           duration=0.05).trajectory(BASE)
     theta_ref = inverse_kinematics(BASE, trajectory.position)
-    from study.loop_closure import branch_indicator
+    from study.delta.kinematics import branch_indicator
     assert np.all(branch_indicator(BASE, trajectory.position, theta_ref) > 0)
     omega_ref = arm_rates(BASE, trajectory.position, theta_ref, trajectory.velocity)
     alpha_ref = arm_accelerations(BASE, trajectory.position, theta_ref, omega_ref, trajectory.velocity,

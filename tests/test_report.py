@@ -3,10 +3,10 @@ numbers in the report are the ones in the result files."""
 
 import pandas as pd
 
-from study.paper_path import write_paper_data
-from study.report import _fmt, write_report
-from study.cases import PipelineChoice, build_cases, line_paths
-from study.sweep import sweep
+from study.experiments.paper_path import write_paper_data
+from study.report.writer import _fmt, write_report
+from study.experiments.cases import PipelineChoice, build_cases, line_paths
+from study.experiments.sweep import sweep
 
 #: The pick-and-place cycle of the paper step through a few cheap choices (the full set takes ~15 s).
 SMALL_CYCLE = ("loop-closure", "simplified", "lumped-mass")
@@ -34,5 +34,5 @@ def test_report_from_small_results(robot, tmp_path):
     worst = metrics[metrics.label == "simplified"].max_abs_omega_error.max()
     assert f"max abs domega {_fmt(worst)} rad/s over 2 paths" in text
     # every caption is the figure module's own, from the numbers it drew
-    from study.figures import fig5_deviation
+    from study.report.figures import fig5_deviation
     assert fig5_deviation.caption({"summary": {}}).startswith("**Figure 5.**")

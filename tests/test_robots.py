@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from study.errors import ParameterError
-from study.loop_closure import forward_kinematics, inverse_kinematics
-from study.loop_closure import run as loop_closure
+from study.delta.kinematics import forward_kinematics, inverse_kinematics
+from study.pipelines.loop_closure import run as loop_closure
 from study.paths import MODELS
 from study.pipelines import get_spec, run_pipeline
-from study.robots import describe, describe_robots, load, reach, reachable_mask, resolve, robot_names
-from study.trajectory import straight_line
+from study.delta.library import describe, describe_robots, load, reach, reachable_mask, resolve, robot_names
+from study.delta.trajectory import straight_line
 
 LIBRARY = ("d3s800", "rl5_1450", "desktop_mc3", "extreme")
 

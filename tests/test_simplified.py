@@ -8,13 +8,13 @@ import pytest
 
 from study.cli import main
 from study.errors import SolverError, VariantError
-from study.loop_closure import inverse_kinematics
-from study.mbs import model as mbs
-from study.mbs.pipeline import VARIANTS, describe, run
-from study.mbs.rotations import (SEQUENCES, RotationBatch, RotationKernel, angles_from_matrix, elementary,
+from study.delta.kinematics import inverse_kinematics
+from study.pipelines.simplified import model as mbs
+from study.pipelines.simplified.pipeline import VARIANTS, describe, run
+from study.pipelines.simplified.rotations import (SEQUENCES, RotationBatch, RotationKernel, angles_from_matrix, elementary,
                                  matrix_from_angles)
 from study.pipelines import REFERENCE, resolve_variant, run_pipeline
-from study.trajectory import straight_line
+from study.delta.trajectory import straight_line
 from paper_values import OMEGA_0
 
 # The issue's accuracy thresholds for the default variant against the closed form.
@@ -272,7 +272,7 @@ def test_lstsq_stops_at_the_least_squares_point_not_a_frozen_fixed_point(robot):
     """Regression: with a frozen pseudo-inverse the Gauss-Newton iteration stopped at J_old^+ C = 0,
     3e-6 away from the least-squares point of the inconsistent azimuth system. A fresh Gauss-Newton
     step at each returned configuration must be negligible (here < 1e-9; measured ~3e-12)."""
-    from study.mbs.solver import solve_trajectory
+    from study.pipelines.simplified.solver import solve_trajectory
 
     path = straight_line(robot, duration=0.03)
     model = mbs.build_model(robot, "hybrid", "azimuth", path.position[0])
@@ -291,7 +291,7 @@ def test_complete_orthogonal_decomposition_is_the_svd_minimum_norm_solution(robo
     (rank 57 and 62 of 63) at seeded configurations: same rank, same minimum-norm solution to roundoff
     times the condition of the retained part (measured up to 5e-12 of max |x|, whose retained singular
     values reach 1e-4 of s_max off the exact pose: a bound of 1e-10 relative)."""
-    from study.mbs.solver import CODFactor, Options
+    from study.pipelines.simplified.solver import CODFactor, Options
     model = mbs.build_model(robot, orientation, flarm)
     data = model.create_data()
     rng = np.random.default_rng(11)
@@ -354,7 +354,7 @@ def test_unknown_variant_is_an_error():
 
 # ---- solver=linsolve: the paper's MATLAB linsolve (unguarded LU) ----
 def test_linsolve_factor_records_an_exact_zero_pivot_as_non_finite():
-    from study.mbs.solver import LinsolveFactor, Options
+    from study.pipelines.simplified.solver import LinsolveFactor, Options
 
     # two identical columns: dgetrf meets an exactly zero pivot; the solve must divide by zero, not invent
     singular = np.array([[1.0, 1.0, 0.0], [2.0, 2.0, 1.0], [0.0, 0.0, 3.0]])
@@ -417,8 +417,8 @@ def test_regression_non_convergence_is_never_ok(robot):
     import dataclasses
 
     from study.errors import SolverError
-    from study.mbs.pipeline import run
-    from study.mbs.solver import Options
+    from study.pipelines.simplified.pipeline import run
+    from study.pipelines.simplified.solver import Options
     path = straight_line(robot, duration=0.01)
     starved = dataclasses.replace(Options(), max_iterations=1, tol_residual=1e-15, tol_estimate=1e-18)
     with pytest.raises(SolverError, match="did not converge"):
@@ -432,7 +432,7 @@ def test_regression_non_convergence_is_never_ok(robot):
 
 def test_integrate_drift_is_first_order_in_dt(robot):
     """The direct approach updates positions with the velocities only (the paper's text implies no
-    acceleration term, study/mbs/README.md): halving dt halves the drift and the arm-rate error
+    acceleration term, study/pipelines/simplified/README.md): halving dt halves the drift and the arm-rate error
     (measured slope 1.00 on the paper's path; 0.9-1.1 allows for the short path's higher-order terms)."""
     errors = []
     for dt in (2e-3, 1e-3):

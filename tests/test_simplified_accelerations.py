@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from study.loop_closure import arm_rates, forearm_vectors, inverse_kinematics
-from study.mbs import model as mbs
-from study.mbs import solver as mbs_solver
-from study.mbs.pipeline import run
-from study.mbs.rotations import SEQUENCES, RotationBatch, RotationKernel
-from study.params import E_Z
-from study.trajectory import Trajectory, direction, straight_line
+from study.delta.kinematics import arm_rates, forearm_vectors, inverse_kinematics
+from study.pipelines.simplified import model as mbs
+from study.pipelines.simplified import solver as mbs_solver
+from study.pipelines.simplified.pipeline import run
+from study.pipelines.simplified.rotations import SEQUENCES, RotationBatch, RotationKernel
+from study.delta.robot import E_Z
+from study.delta.trajectory import Trajectory, direction, straight_line
 
 # The accuracy for the default variant against the closed form.
 THETA_TOL, OMEGA_TOL, ALPHA_TOL = 1e-9, 1e-8, 1e-7  # rad, rad/s, rad/s^2

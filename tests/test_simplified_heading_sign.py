@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from study.errors import SolverError
-from study.loop_closure import arm_rates, inverse_kinematics
-from study.mbs import model as mbs
-from study.mbs.pipeline import run
-from study.mbs.rotations import matrix_from_angles
-from study.mbs.solver import solve_trajectory
-from study.trajectory import straight_line
+from study.delta.kinematics import arm_rates, inverse_kinematics
+from study.pipelines.simplified import model as mbs
+from study.pipelines.simplified.pipeline import run
+from study.pipelines.simplified.rotations import matrix_from_angles
+from study.pipelines.simplified.solver import solve_trajectory
+from study.delta.trajectory import straight_line
 
 #: Rows of the twelve spherical joints' point constraints (paper eq. 2 order: 6 + 15 = 21 first).
 SPHERICAL_ROWS = slice(21, 57)

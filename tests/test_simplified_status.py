@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from study.loop_closure import arm_rates, discriminant, inverse_kinematics
-from study.mbs.pipeline import run
-from study.mbs.solver import Options
-from study.trajectory import direction, straight_line
+from study.delta.kinematics import arm_rates, discriminant, inverse_kinematics
+from study.pipelines.simplified.pipeline import run
+from study.pipelines.simplified.solver import Options
+from study.delta.trajectory import direction, straight_line
 
 LIMITS = {"theta": Options().accuracy_theta, "omega": Options().accuracy_omega}  # rad, rad/s
 

@@ -1,4 +1,4 @@
-"""Torques of the simplified model with masses (issue 12, ``study.mbs.dynamics``): the mass matrix against
+"""Torques of the simplified model with masses (issue 12, ``study.pipelines.simplified.dynamics``): the mass matrix against
 the kinetic energy, the generalised forces against Lagrange's equations (finite differences), the arm
 torques against the closed-form reference on seeded paths (rods lumped and ignored), the multipliers
 against a dense solve of the whole system, and the torque status."""
@@ -9,15 +9,15 @@ import math
 import numpy as np
 import pytest
 
-from study import loop_closure as lc
-from study.dynamics import platform_jacobian, reference_torques
+from study.delta import kinematics as lc
+from study.delta.dynamics import platform_jacobian, reference_torques
 from study.errors import VariantError
-from study.mbs import dynamics as dyn
-from study.mbs import model as mbs
-from study.mbs.pipeline import SPEC, run
-from study.mbs.rotations import matrix_from_angles
-from study.mbs.solver import Options, solve_trajectory
-from study.trajectory import PathSpec, direction, straight_line
+from study.pipelines.simplified import dynamics as dyn
+from study.pipelines.simplified import model as mbs
+from study.pipelines.simplified.pipeline import SPEC, run
+from study.pipelines.simplified.rotations import matrix_from_angles
+from study.pipelines.simplified.solver import Options, solve_trajectory
+from study.delta.trajectory import PathSpec, direction, straight_line
 
 #: Issue 12's accuracy figure for rods=lumped (and rods=ignored against the reference without rods).
 TAU_REL = 1e-6

@@ -2,7 +2,7 @@
 the tolerance of its kind; timings and provenance excluded."""
 
 from study.cli import main
-from study.stale import compare_reports
+from study.report.stale import compare_reports
 
 REPORT = """# Title
 ## The answer in brief

@@ -7,12 +7,12 @@ import json
 import pandas as pd
 import pytest
 
-from study import regress
-from study.cases import PipelineChoice, build_cases, line_paths, parse_range
+from study.experiments import regress
+from study.experiments.cases import PipelineChoice, build_cases, line_paths, parse_range
 from study.errors import StudyError, VariantError
 from study.io import atomic_path, read_metrics, write_csv
 from study.paths import SweepDir
-from study.sweep import code_fingerprint, folder_lock, paper_comparison, sweep
+from study.experiments.sweep import code_fingerprint, folder_lock, paper_comparison, sweep
 
 SHORT = dict(duration=0.02, dt=1e-3)
 
@@ -202,8 +202,8 @@ def test_dask_scheduler_runs_the_same_cases(robot, tmp_path):
 @pytest.mark.parametrize("address", ["tcp://127.0.0.1:1", "not a scheduler::"])
 def test_unreachable_or_malformed_scheduler_is_one_line_error(robot, tmp_path, monkeypatch, address):
     pytest.importorskip("distributed")
-    from study import sweep as sweep_module
-    monkeypatch.setattr(sweep_module, "DASK_CONNECT_TIMEOUT_S", 1.0)
+    from study.experiments.sweep import execute as sweep_execute
+    monkeypatch.setattr(sweep_execute, "DASK_CONNECT_TIMEOUT_S", 1.0)
     with pytest.raises(StudyError, match="cannot reach the Dask scheduler"):
         sweep(lc_cases([0.0], [0.0]), robot, tmp_path, scheduler=address, progress=False)
 
@@ -245,9 +245,8 @@ def test_paper_comparison_pairs_simplified_with_the_typical_model(robot, tmp_pat
 def test_regress_command_exits_nonzero_on_drift_and_prints_it(robot, tmp_path, monkeypatch, capsys):
     """`delta-study regress` end to end on a one-case preset: a clean rerun passes, a baseline with a
     changed metric makes it print the drift and exit 1."""
-    from study import sweep as sweep_module
     from study.cli import main
-    from study import presets
+    from study.experiments import design as presets
     tiny = presets.Preset("baseline", (presets.Block(tuple(line_paths([30.0], [45.0])), ("loop-closure",)),))
     monkeypatch.setitem(presets.PRESETS, "baseline", tiny)
     baseline = tmp_path / "baseline"

@@ -8,20 +8,21 @@ import textwrap
 import numpy as np
 import pytest
 
-from study import pipelines, regress
-from study.cases import PipelineChoice, build_cases, line_paths
+from study import pipelines
+from study.experiments import regress
+from study.experiments.cases import PipelineChoice, build_cases, line_paths
 from study.io import read_metrics
-from study.paper_path import write_paper_data
-from study.report import write_report
-from study.sweep import code_fingerprint, sweep
+from study.experiments.paper_path import write_paper_data
+from study.report.writer import write_report
+from study.experiments.sweep import code_fingerprint, sweep
 
 #: The pick-and-place cycle of the paper step through a few cheap choices (the full set takes ~15 s).
 SMALL_CYCLE = ("loop-closure", "simplified", "lumped-mass")
 
 TOY = textwrap.dedent('''
     """A toy pipeline: the closed form with an optional constant offset on theta (rad)."""
-    from study import loop_closure
-    from study.spec import PipelineSpec, Tolerance, absolute
+    from study.pipelines import loop_closure
+    from study.pipelines.spec import PipelineSpec, Tolerance, absolute
 
     VARIANTS = {"offset": ("none", "small")}
     OFFSET = {"none": 0.0, "small": 1e-6}  # rad
@@ -92,7 +93,7 @@ def test_toy_cache_key_follows_its_source(tmp_path, toy):
 
 
 def test_a_spec_without_every_tolerance_is_refused():
-    from study.spec import PipelineSpec, absolute
+    from study.pipelines.spec import PipelineSpec, absolute
 
     def partial(variant):
         out = absolute(theta=1e-12, omega=1e-11)

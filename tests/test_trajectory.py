@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from study.errors import ParameterError, UnreachableError
-from study.loop_closure import check_reachable
-from study.trajectory import straight_line
+from study.delta.kinematics import check_reachable
+from study.delta.trajectory import straight_line
 
 
 def test_paper_path_samples_and_length(robot, paper_path):
@@ -22,7 +22,7 @@ def test_paper_path_samples_and_length(robot, paper_path):
 
 
 def test_samples_include_both_ends():
-    from study.trajectory import sample_times
+    from study.delta.trajectory import sample_times
     t = sample_times(0.09, 0.03)  # 0.09 / 0.03 = 3 steps (2.9999999999999996 in floating point)
     assert np.allclose(t, [0, 0.03, 0.06, 0.09])
 
@@ -57,14 +57,14 @@ def test_unreachable_path_names_first_time_and_point(robot):
     (True, 1e-3, "positive"),             # a bool is not a duration
 ])
 def test_sample_times_refuses_in_one_line(duration, dt, words):
-    from study.trajectory import sample_times
+    from study.delta.trajectory import sample_times
     with pytest.raises(ParameterError) as info:
         sample_times(duration, dt)
     assert words in str(info.value) and "\n" not in str(info.value)
 
 
 def test_sample_limit_is_stated_and_can_be_raised():
-    from study.trajectory import MAX_SAMPLES, sample_times
+    from study.delta.trajectory import MAX_SAMPLES, sample_times
     n = MAX_SAMPLES + 10
     with pytest.raises(ParameterError):
         sample_times((n - 1) * 1e-3, 1e-3)
@@ -91,7 +91,7 @@ def test_overflowing_positions_are_refused(robot):
 
 
 def test_default_path_spec_is_the_paper_path_bit_for_bit(robot, paper_path):
-    from study.trajectory import PathSpec
+    from study.delta.trajectory import PathSpec
     path = PathSpec().trajectory(robot)
     for name in ("t", "position", "velocity", "acceleration"):
         assert np.array_equal(getattr(path, name), getattr(paper_path, name))

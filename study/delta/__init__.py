@@ -1,0 +1,1 @@
+"""The robot and what is known of it in closed form: its parameters (``robot``), the robot library (``library``), paths and motion laws (``trajectory``), the loop-closure kinematics (``kinematics``) and the reference dynamics (``dynamics``). Imports nothing above it."""

@@ -1,0 +1,1 @@
+"""What the study does with the pipelines: cases, the comparison of a pipeline with the reference, per-chain metrics, the study's design (``design``), sweeps, the paper path, convergence, maps, the bench and the regression."""

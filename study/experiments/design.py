@@ -1,0 +1,112 @@
+"""The study's own sets of cases: the choices of pipeline and variant, and the named presets of paths
+(``delta-study sweep --preset NAME``). Not an input of a case (a case is its pipeline, variant, path,
+robot and payload), so editing a preset keeps every cached case.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from study.experiments.cases import MAX_CASES, Case, PipelineChoice, build_cases, line_paths
+from study.errors import StudyError
+from study.delta.trajectory import PathSpec
+
+#: Every pipeline and variant of the study: the reference, the simplified model (default and the
+#: diagnostic variants, among them the candidate root cause: a flipped heading column of the Jacobian under
+#: the paper's direct approach), the typical model in Exudyn with and without rods, and MuJoCo.
+STUDY_CHOICES = (
+    "loop-closure",
+    "simplified",
+    "simplified:flarm=azimuth,solver=lstsq",
+    "simplified:position=integrate,solver=lu",
+    "simplified:orientation=euler313,solver=lstsq",
+    "simplified:position=integrate,jacobian=heading-sign,solver=lu",
+    "exudyn",
+    "exudyn:rods=false",
+    "exudyn:velocity=raw",
+    "mujoco",
+)
+
+#: The costly diagnostic variants (least squares on a rank-deficient system, the integrator's raw rates,
+#: the typical model without rods) run on the 15 deg grid of every elevation; the others also on the 5 deg
+#: grid at elevation 45 (the report's time budget: the azimuth variant alone was 239 s of worker time).
+DIAGNOSTIC_CHOICES = ("simplified:flarm=azimuth,solver=lstsq", "simplified:orientation=euler313,solver=lstsq",
+                      "exudyn:rods=false", "exudyn:velocity=raw")
+DEFAULT_CHOICES = tuple(c for c in STUDY_CHOICES if c not in DIAGNOSTIC_CHOICES)
+
+#: The sweep command's default grid when no preset is given (deg).
+DEFAULT_PLANS = "0:355:5"
+DEFAULT_ELEVATIONS = "45"
+
+
+def _degrees(start: int, stop: int, step: int) -> tuple[float, ...]:
+    return tuple(float(p) for p in range(start, stop, step))
+
+
+@dataclass(frozen=True)
+class Block:
+    """Every choice on every path and payload of the block."""
+
+    paths: tuple[PathSpec, ...]
+    choices: tuple[str, ...] = STUDY_CHOICES
+    payloads: tuple[float, ...] = (0.0,)
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named set of blocks of cases."""
+
+    name: str
+    blocks: tuple[Block, ...]
+    note: str = ""
+
+    def cases(self, robot: str = "", max_cases: int = MAX_CASES) -> list[Case]:
+        out: list[Case] = []
+        for block in self.blocks:
+            choices = [PipelineChoice.parse(c) for c in block.choices]
+            out += build_cases(choices, list(dict.fromkeys(block.paths)), (robot,), block.payloads,
+                               max_cases=max_cases)
+        cases = list(dict.fromkeys(out))
+        if len(cases) > max_cases:
+            raise StudyError(f"preset {self.name!r} has {len(cases)} cases, more than the limit {max_cases}")
+        return cases
+
+
+#: The rest-to-rest line of the acceleration study (issue 11): 0.2 m in 0.25 s, cycloidal.
+REST_TO_REST = dict(law="cycloidal", distance=0.2, duration=0.25)
+#: The pick-and-place test cycle (25 mm up, 305 mm across, 25 mm down and back) in 0.5 s from home:
+#: peak acceleration 76 m/s^2 (0.25 s would ask 303 m/s^2, beyond a real Delta of this size).
+CYCLE = dict(kind="cycle", law="cycloidal", duration=0.5)
+#: The acceleration study (issue 11): each pipeline's default on rest-to-rest motions (the diagnostic
+#: variants tell their story on the paper's constant-speed lines).
+MOTION_CHOICES = ("loop-closure", "simplified", "exudyn", "mujoco")
+#: The torque study: the torque pipelines with and without a 2 kg payload (issue 12); MuJoCo's tracking
+#: simulation runs on the paper step's cycle only (results/paper/cycle_samples.csv).
+TORQUE_CHOICES = ("loop-closure", "simplified", "simplified:rods=ignored", "exudyn",
+                  "mujoco:drive=arms,method=projected", "lumped-mass", "lumped-mass:split=two-thirds")
+PAYLOADS = (0.0, 2.0)
+
+PRESETS = {
+    "report": Preset("report", (
+        Block((*line_paths(list(_degrees(0, 360, 5)), [45.0]),
+               *line_paths(list(_degrees(0, 360, 15)), [0.0, 20.0, 45.0, 70.0])), DEFAULT_CHOICES),
+        Block(tuple(line_paths(list(_degrees(0, 360, 15)), [0.0, 20.0, 45.0, 70.0])), DIAGNOSTIC_CHOICES),
+        Block((*line_paths(list(_degrees(0, 360, 5)), [45.0], **REST_TO_REST),
+               *(PathSpec(plan=p, **CYCLE) for p in _degrees(0, 360, 30))), MOTION_CHOICES),
+        Block((*line_paths(list(_degrees(0, 360, 30)), [45.0], **REST_TO_REST),
+               *(PathSpec(plan=p, **CYCLE) for p in _degrees(0, 360, 30))), TORQUE_CHOICES, PAYLOADS),
+    ), note="every study choice on constant-speed lines from home, plan 0..345 every 15 deg at elevations 0, "
+            "20, 45, 70, and all but the costly diagnostics also plan 0..355 every 5 deg at elevation 45; each pipeline's default on cycloidal "
+            "rest-to-rest lines of 0.2 m in 0.25 s at elevation 45 every 5 deg and on the pick-and-place cycle "
+            "in 0.5 s in 12 traverse directions; the torque pipelines on cycloidal lines and cycles every 30 "
+            "deg with payloads 0 and 2 kg"),
+    "baseline": Preset("baseline", (
+        Block(tuple(line_paths(list(_degrees(0, 360, 30)), [45.0]))),
+        Block((*line_paths(list(_degrees(0, 360, 90)), [45.0], **REST_TO_REST), PathSpec(plan=45.0, **CYCLE))),
+        Block((*line_paths([45.0], [45.0], **REST_TO_REST), PathSpec(plan=45.0, **CYCLE)), TORQUE_CHOICES,
+              PAYLOADS),
+    ), note="the CI regression: constant lines plan 0..330 every 30 deg at elevation 45, cycloidal lines every "
+            "90 deg and one cycle for every choice, and the torque pipelines with payloads 0 and 2 kg"),
+}
+
+

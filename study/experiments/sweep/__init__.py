@@ -1,0 +1,276 @@
+"""Sweeps: every case (``study.experiments.cases``), its per-chain metrics against the loop closure, cached.
+
+Each finished case is cached under ``DIR/cases/`` by a hash of its inputs (the case, the robot's
+parameters, and a fingerprint of the package versions and of the code that case runs: the study's core and
+the pipeline's own declared sources), so an interrupted sweep resumes where it stopped and a rerun with the
+same inputs does no work. A case that fails is recorded (``status``, ``message``) and the sweep goes on.
+
+What a table promises (issue 16):
+
+- One sweep at a time per folder: a lock (``DIR/.lock``, ``fcntl.flock``) is held for the whole sweep; a
+  second sweep on the same folder refuses in one line.
+- A cached case is used only if its checksums verify: each case's files are listed, with their SHA-256 and
+  row counts, in ``KEY.done.json``, written last. A corrupt, cut or edited case is recomputed (and said once).
+- The aggregate tables are vouched for by the manifest (the digest of the requested case keys, the SHA-256
+  and row count of each table); a rerun keeps them only if all of that verifies, and rebuilds them otherwise.
+  The manifest is removed before the tables are rewritten and written after them, so a sweep killed half-way
+  never leaves a manifest that vouches for another sweep's tables.
+- Stale temporary files of the folder are removed at the start (the lock guarantees they are orphans);
+  worker processes die with their parent and ignore Ctrl-C (the parent alone reports it, in one line).
+
+Outputs in ``DIR`` (``study.paths.SweepDir``): ``metrics.csv`` (one row per case and chain),
+``samples.csv.gz`` (tidy per-sample data with the reference beside it), ``paper_comparison.csv`` (simplified
+against the typical model per chain: the paper's own comparison) and ``manifest.json`` (provenance).
+"""
+
+from __future__ import annotations
+
+import csv
+import gzip
+import io
+import json
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from study.experiments.cases import CASE_KEY, N_CHAINS, PATH_COLUMNS, Case, PipelineChoice, variant_columns
+from study.errors import StudyError, VariantError
+from study.io import atomic_path, read_metrics, sha256_file, write_csv, write_json
+from study.experiments.metrics import METRIC_UNITS, pair_metrics
+from study.delta.robot import Robot
+from study.paths import SweepDir
+from study.pipelines import get_spec, parse_variant_args
+from study.provenance import provenance
+from study.experiments.sweep.cache import (CacheEntry, aggregates_verify, cases_digest, code_fingerprint, folder_lock,
+                                          remove_stale_temporaries)
+from study.experiments.sweep.execute import RESULT_COLUMNS, SAMPLE_VALUES, Progress, run_cases
+
+@dataclass
+class SweepResult:
+    metrics: pd.DataFrame
+    out_dir: Path
+    n_cases: int
+    n_run: int
+    n_cached: int
+    n_failed: int
+    seconds: float
+    failures: list[str] = field(default_factory=list)
+    n_recomputed: int = 0
+
+
+def _metrics_frame(entries: list[CacheEntry]) -> pd.DataFrame:
+    """Every case's metrics in one table, the columns in a fixed order (variant columns sorted)."""
+    frames = [read_metrics(e.metrics) for e in entries]
+    metrics = pd.concat(frames, ignore_index=True)
+    v_cols = variant_columns(metrics.columns)
+    for c in v_cols:
+        metrics[c] = metrics[c].fillna("")
+    columns = ["label", *CASE_KEY, *v_cols, *PATH_COLUMNS, "chain", *RESULT_COLUMNS, "case"]
+    return metrics.reindex(columns=columns)
+
+
+def _write_samples(entries: list[CacheEntry], metrics: pd.DataFrame, v_cols: list[str], target: Path) -> int:
+    """Stream every case's samples into one gzip CSV, case by case (the main process never holds them
+    all). Each case's own columns (``case``, ``label``, ``CASE_KEY``, ``v_*``, ``PATH_COLUMNS``) are
+    written as one prefix per row, taken from its metrics, before the cached lines of its per-sample
+    values (shortest round-trip text, as the cache wrote them: no parse, no reformatting; it took 25 ms a
+    case). gzip level 1: the file is read back whole, and level 6 cost 1.7 x the time."""
+    case_columns = ["case", "label", *CASE_KEY, *v_cols, *PATH_COLUMNS]
+    first = metrics.drop_duplicates("case").set_index("case")
+    rows = 0
+    with atomic_path(target) as tmp, gzip.open(tmp, "wt", compresslevel=1, newline="") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow([*case_columns, *SAMPLE_VALUES])
+        for entry in entries:
+            # the cached file's lines are already CSV in SAMPLE_VALUES order: prefix them, no parse or format
+            with gzip.open(entry.samples, "rt", newline="") as cached:
+                lines = cached.read().splitlines()[1:]
+            if not lines:
+                continue
+            row = first.loc[entry.key]
+            prefix = io.StringIO()
+            csv.writer(prefix, lineterminator="").writerow(
+                [entry.key, *("" if pd.isna(row[c]) else row[c] for c in case_columns[1:])])
+            head = prefix.getvalue() + ","
+            fh.write("".join(head + line + "\n" for line in lines))
+            rows += len(lines)
+    return rows
+
+
+#: The typical model proper for the paper's comparison: with rods, velocities projected (its default).
+TYPICAL = PipelineChoice("exudyn")
+
+
+def paper_comparison(entries: list[CacheEntry], metrics: pd.DataFrame) -> pd.DataFrame:
+    """Every simplified variant against the typical model (``TYPICAL``) on each shared path, per chain:
+    the paper's Figures 6-7 comparison, as numbers. Linear in the number of cases: the typical model's
+    samples are read once per path."""
+    columns = ["label", "variant", "robot", "path", "plan", "elevation", "chain", "max_abs_theta_difference",
+               "max_abs_omega_difference"]
+    by_key = {e.key: e for e in entries}
+    cases = metrics.drop_duplicates("case")
+    typical_label = TYPICAL.resolved()
+    typical_variant = " ".join(f"{k}={typical_label[k]}" for k in sorted(typical_label))
+    typical = cases[(cases.pipeline == TYPICAL.name) & (cases.variant == typical_variant)
+                    & (cases.status != "failed")]
+    typical_of = {(r.robot, r.path, r.payload): r.case for r in typical.itertuples()}
+    rows = []
+    cols = ["t", "chain", "theta", "omega"]
+    read = lambda key: pd.read_csv(by_key[key].samples, usecols=cols)  # noqa: E731
+    loaded: dict[str, pd.DataFrame] = {}
+    for r in cases[(cases.pipeline == "simplified") & (cases.status != "failed")].itertuples():
+        other = typical_of.get((r.robot, r.path, r.payload))
+        if other is None:
+            continue
+        if other not in loaded:
+            loaded = {other: read(other)}  # cases come path by path: keep one typical table at a time
+        pair = pair_metrics(read(r.case), loaded[other])
+        for name, value in (("elevation", r.elevation), ("plan", r.plan), ("path", r.path),
+                            ("robot", r.robot), ("variant", r.variant), ("label", r.label)):
+            pair.insert(0, name, value)
+        rows.append(pair)
+    return pd.concat(rows, ignore_index=True).reindex(columns=columns) if rows else pd.DataFrame(columns=columns)
+
+
+def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | Path, jobs: int = 1,
+          scheduler: str | None = None, progress: bool | None = None, options: dict | None = None) -> SweepResult:
+    """Run (or take from the verified cache) every case, then write the aggregate tables and the manifest.
+
+    Parameters
+    ----------
+    robot : Robot or mapping of name to Robot
+        The robot(s) the cases name (``Case.robot``; a single robot serves cases with its name or none).
+    jobs : int
+        Parallel worker processes on this machine (capped at the number of cases to run; ignored with
+        ``scheduler``).
+    scheduler : str, optional
+        Address of an existing Dask distributed scheduler (optional extra ``delta-study[dask]``).
+    progress : bool, optional
+        Show a progress line; default: when stderr is a terminal.
+    options : dict
+        What the user asked for (written into the manifest).
+    """
+    if not isinstance(jobs, int) or jobs < 1:
+        raise StudyError(f"--jobs must be at least 1, got {jobs}")
+    if not cases:
+        raise StudyError("no cases to run")
+    robots = {robot.name: robot} if isinstance(robot, Robot) else dict(robot)
+    if isinstance(robot, Robot):
+        cases = [c if c.robot else Case(c.pipeline, c.variant, c.path, robot.name, c.payload) for c in cases]
+    unknown = sorted({c.robot for c in cases} - set(robots))
+    if unknown:
+        raise StudyError(f"cases name robot {unknown[0]!r}, which was not given")
+    folder = SweepDir(Path(out_dir))
+    start = time.monotonic()
+    with folder_lock(folder):
+        remove_stale_temporaries(folder)
+        fingerprints = {name: code_fingerprint(name) for name in dict.fromkeys(c.pipeline for c in cases)}
+        keyed = {case.key(robots[case.robot], fingerprints[case.pipeline]): case for case in cases}
+        entries = [CacheEntry(folder.cases, key) for key in keyed]
+        states = {e.key: e.state() for e in entries}
+        recomputed = sum(state == "corrupt" for state in states.values())
+        if recomputed:
+            print(f"warning: {recomputed} cached cases in {folder.cases} failed their checksums; recomputing "
+                  "them", file=sys.stderr)
+        todo = [(key, keyed[key]) for key, state in states.items() if state != "ok"]
+        bar = Progress(len(todo), sys.stderr.isatty() if progress is None else progress)
+        failed = done = 0
+        for key, output in run_cases(todo, robots, jobs, scheduler):
+            CacheEntry(folder.cases, key).store(output)
+            done += 1
+            failed += int((output.metrics.status == "failed").any())
+            bar.update(done, failed)
+        bar.close()
+
+        digest = cases_digest(list(keyed))
+        n_rows = N_CHAINS * len(keyed)
+        if not todo and aggregates_verify(folder, digest, n_rows):
+            # A rerun over the same, unchanged cases keeps its verified tables: no work.
+            metrics = read_metrics(folder.metrics)
+            failures = _failures(metrics)
+            return SweepResult(metrics, folder.root, len(keyed), 0, len(keyed), len(failures),
+                               time.monotonic() - start, failures)
+
+        # No manifest while the tables are rewritten: a kill here leaves tables nothing vouches for.
+        folder.manifest.unlink(missing_ok=True)
+        metrics = _metrics_frame(entries)
+        v_cols = variant_columns(metrics.columns)
+        write_csv(metrics, folder.metrics)
+        n_samples = _write_samples(entries, metrics, v_cols, folder.samples)
+        comparison = paper_comparison(entries, metrics)
+        write_csv(comparison, folder.paper_comparison)
+        seconds = time.monotonic() - start
+        failures = _failures(metrics)
+        tables = {"metrics.csv": {"rows": len(metrics)}, "samples.csv.gz": {"rows": n_samples},
+                  "paper_comparison.csv": {"rows": len(comparison)}}
+        for path in folder.aggregates:
+            tables[path.name]["sha256"] = sha256_file(path)
+        write_json({"kind": "sweep", "options": options or {}, "solver_options": _solver_options(entries, metrics),
+                    "n_cases": len(keyed), "n_run": len(todo), "n_cached": len(keyed) - len(todo),
+                    "n_recomputed": recomputed, "n_failed_cases": len(failures), "seconds": seconds,
+                    "cases_digest": digest, "tables": tables, "code_fingerprints": fingerprints,
+                    "robots": {name: r.to_dict() for name, r in robots.items()},
+                    "robot": next(iter(robots.values())).to_dict(), "units": UNITS,
+                    "pipelines": _pipeline_facts(metrics), "provenance": provenance()}, folder.manifest)
+    return SweepResult(metrics, folder.root, len(keyed), len(todo), len(keyed) - len(todo), len(failures),
+                       seconds, failures, recomputed)
+
+
+def _pipeline_facts(metrics: pd.DataFrame) -> dict:
+    """Per label: the pipeline's stated accuracy (what its 'ok' promises) and its engine packages."""
+    out = {}
+    v_cols = variant_columns(metrics.columns)
+    for _, r in metrics.drop_duplicates("label").iterrows():
+        spec = get_spec(r.pipeline)
+        variant = {c[len("v_"):]: r[c] for c in v_cols if r[c] != ""}
+        accuracy = spec.stated_accuracy(spec.resolve(variant))
+        out[r.label] = {"pipeline": r.pipeline, "variant": variant, "packages": list(spec.packages),
+                        "accuracy": accuracy.text() if accuracy else "none stated (a diagnostic variant)"}
+    return out
+
+
+def _solver_options(entries: list[CacheEntry], metrics: pd.DataFrame) -> dict:
+    """The solver settings of each pipeline and variant, as its cases recorded them."""
+    out = {}
+    by_key = {e.key: e for e in entries}
+    for key, label in zip(metrics.case, metrics.label):
+        if label not in out and by_key[key].options.exists():
+            out[label] = json.loads(by_key[key].options.read_text())
+    return out
+
+
+def _failures(metrics: pd.DataFrame) -> list[str]:
+    """One line per failed case."""
+    return sorted({f"{r.label} [{r.robot}] {r.path}: {r.message}"
+                   for r in metrics[metrics.status == "failed"].itertuples()})
+
+
+UNITS = {"plan": "deg", "elevation": "deg", "speed": "m/s", "distance": "m", "duration": "s", "dt": "s",
+         "t": "s", "payload": "kg", "start": "m", "theta": "rad", "omega": "rad/s", "alpha": "rad/s^2",
+         "tau": "N m", **METRIC_UNITS, "us_per_sample": "us", "setup_ms": "ms"}
+
+
+def check_choices(choices: list[PipelineChoice], variant_args: list[str] | None) -> list[PipelineChoice]:
+    """Apply ``--variant KEY=VALUE`` to every chosen pipeline that has KEY; error if none has it."""
+    extra = parse_variant_args(variant_args)
+    if not extra:
+        return choices
+    used = set()
+    out = []
+    for choice in choices:
+        keys = get_spec(choice.name).variants
+        overrides = dict(choice.overrides)
+        for key, value in extra.items():
+            if key in keys:
+                overrides[key] = value
+                used.add(key)
+        out.append(PipelineChoice(choice.name, tuple(sorted(overrides.items()))))
+    unused = sorted(set(extra) - used)
+    if unused:
+        raise VariantError(f"no chosen pipeline has variant key {unused[0]!r}")
+    return out
+

@@ -1,0 +1,202 @@
+"""Executing a sweep's cases: one case against its reference (``run_case``), in process, on a local pool
+of workers (one BLAS thread each, dying with their parent, ignoring Ctrl-C) or on a Dask cluster."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import ctypes
+import multiprocessing
+import os
+import signal
+import sys
+import time
+from collections.abc import Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import pandas as pd
+
+from study.delta.robot import Robot
+from study.errors import StudyError
+from study.experiments.cases import N_CHAINS, Case
+from study.experiments.metrics import METRIC_COLUMNS, chain_metrics
+from study.pipelines import REFERENCE, run_pipeline
+
+
+#: Per-chain metric columns after the case's own columns (``Case.columns``) and ``chain``.
+RESULT_COLUMNS = (*METRIC_COLUMNS, "us_per_sample", "setup_ms", "status", "message")
+#: Per-sample columns after the case's own columns.
+SAMPLE_VALUES = ("t", "chain", "theta", "omega", "alpha", "tau", "theta_ref", "omega_ref", "alpha_ref",
+                 "tau_ref", "residual", "cond", "rank")
+
+@dataclass
+class CaseOutput:
+    metrics: pd.DataFrame
+    samples: pd.DataFrame
+    options: dict = field(default_factory=dict)  # the pipeline's solver settings (PipelineResult.options)
+
+
+def _robot_of(case: Case, robots: Mapping[str, Robot]) -> Robot:
+    robot = robots[case.robot]
+    if case.payload:
+        from study.delta.robot import with_payload  # the mass model (issue 12)
+        robot = with_payload(robot, case.payload)
+    return robot
+
+
+def run_case(case: Case, robot: Robot) -> CaseOutput:
+    """Run one case and its loop-closure reference; a failure becomes a recorded row, not an exception.
+
+    An unreachable path is a failure of the case (recorded) rather than of the sweep.
+    """
+    labels = case.columns()
+    try:
+        trajectory = case.trajectory(robot)
+        reference = run_pipeline(REFERENCE, robot, trajectory)
+        result = run_pipeline(case.pipeline, robot, trajectory, dict(case.variant))
+    except Exception as exc:  # recorded, the sweep goes on
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if not isinstance(exc, StudyError):
+            message = f"{type(exc).__name__}: {message}"
+        metrics = pd.DataFrame([{**labels, "chain": chain, "status": "failed", "message": message}
+                                for chain in range(1, N_CHAINS + 1)])
+        return CaseOutput(metrics.reindex(columns=[*labels, "chain", *RESULT_COLUMNS]),
+                          pd.DataFrame(columns=list(SAMPLE_VALUES)))
+    metrics = chain_metrics(result, reference)
+    metrics["us_per_sample"] = result.us_per_sample
+    metrics["setup_ms"] = 1e3 * result.setup_seconds
+    metrics["status"] = result.status
+    metrics["message"] = result.message
+    for key, value in labels.items():
+        metrics[key] = value
+    samples = result.to_frame()
+    for name in ("theta", "omega", "alpha", "tau"):
+        ref = getattr(reference, name)
+        samples[f"{name}_ref"] = ref.reshape(-1) if ref is not None else float("nan")
+    # the per-sample values only: the case's own columns are its metrics rows' (added once per case when
+    # the aggregate is written, not once per sample in every cached file)
+    return CaseOutput(metrics.reindex(columns=[*labels, "chain", *RESULT_COLUMNS]),
+                      samples.reindex(columns=list(SAMPLE_VALUES)), result.options)
+
+
+
+class Progress:
+    """Cases done, failures and time left, on one rewritten stderr line; silent when not a terminal."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.enabled, self.start = total, enabled, time.monotonic()
+
+    def update(self, done: int, failed: int) -> None:
+        if not self.enabled or self.total == 0:
+            return
+        elapsed = time.monotonic() - self.start
+        left = elapsed / done * (self.total - done) if done else float("nan")
+        bar = "#" * int(30 * done / self.total)
+        sys.stderr.write(f"\r[{bar:<30s}] {done}/{self.total} cases, {failed} failed, {left:5.0f} s left ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+
+def _run_case_for(case: Case, robots: Mapping[str, Robot]) -> CaseOutput:
+    return run_case(case, _robot_of(case, robots))
+
+
+def run_cases(todo: list[tuple[str, Case]], robots: Mapping[str, Robot], jobs: int, scheduler: str | None):
+    """Yield (key, CaseOutput) as cases finish: in this process, in a process pool, or on Dask."""
+    if not todo:
+        return
+    if scheduler:
+        yield from _execute_dask(todo, robots, scheduler)
+        return
+    jobs = min(jobs, len(todo))
+    if jobs > (os.cpu_count() or 1):
+        print(f"warning: --jobs {jobs} is more than the {os.cpu_count()} CPUs of this machine", file=sys.stderr)
+    if jobs == 1:
+        for key, case in todo:
+            yield key, _run_case_for(case, robots)
+        return
+    context = multiprocessing.get_context("spawn")  # engines are not fork-safe by documentation
+    # The environment must hold while the workers start, which happens on the first submit, not when the
+    # pool is made (a regression made every worker run two BLAS threads on two cores: azimuth cases 4 x
+    # slower): the whole life of the pool is inside it.
+    with _single_threaded_blas():
+        pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_worker_init)
+        try:
+            futures = {pool.submit(_run_case_for, case, robots): key for key, case in todo}
+            for future in cf.as_completed(futures):
+                yield futures[future], future.result()
+        except BaseException:
+            # Ctrl-C, a kill of the generator, or an error: stop the workers now rather than after their cases.
+            pool.shutdown(wait=False, cancel_futures=True)
+            for process in list((getattr(pool, "_processes", None) or {}).values()):  # no public API to stop them
+                process.terminate()
+            raise
+        pool.shutdown(wait=True)
+
+
+#: Linux prctl option: the signal a process receives when its parent dies.
+_PR_SET_PDEATHSIG = 1
+
+
+def _worker_init() -> None:
+    """In each worker: ignore Ctrl-C (the parent reports it, once) and die with the parent (a ``kill -9``
+    of the sweep must not leave workers running)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+        except OSError:
+            pass
+        if os.getppid() == 1:  # the parent died before prctl took effect
+            os._exit(1)
+
+
+#: BLAS thread-count variables the spawned workers inherit (OpenBLAS, OpenMP, MKL).
+_BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextmanager
+def _single_threaded_blas():
+    """One BLAS thread per worker process while the pool lives (unless the user set a count).
+
+    The cases solve small (63 x 63) systems: BLAS threads bring nothing there, and N worker processes
+    each starting one thread per core oversubscribe the machine. Measured on this 2-core machine, 4
+    cases of ``simplified:flarm=azimuth,solver=lstsq`` with --jobs 2: 26.1 s with default threading,
+    3.9 s with one thread per worker.
+    """
+    saved = {name: os.environ.get(name) for name in _BLAS_THREAD_VARIABLES}
+    for name in _BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+#: Seconds to wait for a Dask scheduler before giving up with a one-line error.
+DASK_CONNECT_TIMEOUT_S = 10.0
+
+
+def _execute_dask(todo, robots, scheduler):
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError:
+        raise StudyError("--scheduler needs the optional extra: pip install 'delta-study[dask]'") from None
+    try:
+        client = Client(scheduler, timeout=f"{DASK_CONNECT_TIMEOUT_S}s")
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        raise StudyError(f"cannot reach the Dask scheduler at {scheduler!r}: {str(exc).splitlines()[0]}") from None
+    with client:
+        futures = {client.submit(_run_case_for, case, robots, pure=False): key for key, case in todo}
+        for future in as_completed(futures):
+            yield futures[future], future.result()
+
+

@@ -1,0 +1,109 @@
+"""The registry of pipelines: one name -> one ``PipelineSpec`` (``study.pipelines.spec``), exported as ``SPEC`` by the
+pipeline's own module.
+
+Built-in pipelines are listed by module and imported on first use, so a pipeline whose engine is missing
+fails only when it is asked for. ``register(spec)`` adds one more (a user's own pipeline, or a test's).
+Pipelines never import this module: they receive a resolved variant and their options through the one face
+``run_pipeline(name, robot, trajectory, variant, options)``.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from study.errors import VariantError
+from study.delta.kinematics import check_reachable
+from study.delta.robot import Robot
+from study.pipelines.result import PipelineResult
+from study.pipelines.spec import PipelineSpec
+from study.delta.trajectory import Trajectory
+
+#: Built-in pipelines: name -> module exporting ``SPEC`` (the order is the study's display order).
+BUILTIN = {
+    "loop-closure": "study.pipelines.loop_closure",
+    "simplified": "study.pipelines.simplified.pipeline",
+    "exudyn": "study.pipelines.exudyn.pipeline",
+    "mujoco": "study.pipelines.mujoco.pipeline",
+    "lumped-mass": "study.pipelines.lumped_mass",
+}
+
+#: The reference every other pipeline is measured against.
+REFERENCE = "loop-closure"
+
+_REGISTERED: dict[str, PipelineSpec] = {}
+
+
+def register(spec: PipelineSpec) -> PipelineSpec:
+    """Add a pipeline (or replace a registered one of the same name); returns ``spec``."""
+    if spec.name in BUILTIN:
+        raise VariantError(f"pipeline name {spec.name!r} is a built-in pipeline")
+    _REGISTERED[spec.name] = spec
+    return spec
+
+
+def unregister(name: str) -> None:
+    _REGISTERED.pop(name, None)
+
+
+def pipeline_names() -> list[str]:
+    return [*BUILTIN, *_REGISTERED]
+
+
+def get_spec(name: str) -> PipelineSpec:
+    """The spec of pipeline ``name``; VariantError for an unknown name."""
+    if name in _REGISTERED:
+        return _REGISTERED[name]
+    try:
+        module = BUILTIN[name]
+    except KeyError:
+        raise VariantError(f"unknown pipeline {name!r}; known: {', '.join(pipeline_names())}") from None
+    return importlib.import_module(module).SPEC
+
+
+def parse_variant_args(items: list[str] | None) -> dict[str, str]:
+    """``["flarm=spin", "solver=lu"]`` -> dict; VariantError for an item without ``=``."""
+    out: dict[str, str] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip() or not value.strip():
+            raise VariantError(f"variant must be KEY=VALUE, got {item!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def resolve_variant(name: str, overrides: dict[str, str] | None = None) -> dict[str, str]:
+    """Defaults of pipeline ``name`` updated with ``overrides``; unknown keys or values are errors."""
+    return get_spec(name).resolve(overrides)
+
+
+def run_pipeline(name: str, robot: Robot, trajectory: Trajectory, variant: dict[str, str] | None = None,
+                 options=None) -> PipelineResult:
+    """Check the path is reachable, resolve the variant, run the pipeline with ``options`` (its own options
+    object; None for its defaults).
+
+    The status rule's common part: a path whose velocity problem is worse conditioned than
+    ``kinematics.COND_LIMIT`` is refused (UnreachableError) for every pipeline, and one above
+    ``kinematics.COND_FLAG`` gives every pipeline but the closed-form reference the status
+    ``ill-conditioned`` (when it would otherwise say ``ok``): beyond it no pipeline's stated accuracy was
+    measured to hold. The per-sample condition is in ``extra["path_cond"]``.
+    """
+    spec = get_spec(name)
+    resolved = spec.resolve(variant)
+    conditioning = check_reachable(robot, trajectory)
+    result = spec.run(robot, trajectory, resolved, options)
+    result.extra.setdefault("path_cond", conditioning.cond)
+    if conditioning.flagged and not spec.reference and result.status == "ok":
+        result.status = "ill-conditioned"
+        result.message = "; ".join(m for m in (result.message, conditioning.message) if m)
+    return result
+
+
+def describe_pipeline(name: str, robot: Robot, variant: dict[str, str] | None = None) -> dict:
+    spec = get_spec(name)
+    resolved = spec.resolve(variant)
+    if spec.describe is None:
+        return {"pipeline": name, "variant": resolved, "note": "this pipeline describes no model"}
+    out = spec.describe(robot, resolved)
+    out.setdefault("pipeline", name)
+    out["variant"] = resolved
+    return out
