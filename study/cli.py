@@ -83,7 +83,9 @@ def _path_spec(args, plan: float | None = None, elevation: float | None = None) 
     kind, _, csv = args.path.partition(":")
     if kind not in PATH_KINDS or (kind == "csv") != bool(csv):
         raise StudyError(f"--path must be line, cycle or csv:FILE, got {args.path!r}")
-    law = args.law or ("cycloidal" if kind == "cycle" else "constant")
+    if args.law is not None and not args.law.strip():  # an empty --law was read as the default law
+        raise StudyError(f"--law must name a motion law ({', '.join(LAWS)}), got {args.law!r}")
+    law = args.law if args.law is not None else ("cycloidal" if kind == "cycle" else "constant")
     return PathSpec(kind=kind, law=law, plan=args.plan if plan is None else plan,
                     elevation=args.elevation if elevation is None else elevation, speed=args.speed,
                     distance=args.distance, duration=args.duration, dt=args.dt, start=_start(args.start),
@@ -179,10 +181,23 @@ def _trajectory(args, robot):
     return _path_spec(args).trajectory(robot)
 
 
+def _pipeline_and_variant(args) -> tuple[str, dict[str, str]]:
+    """``--pipeline NAME[:KEY=VALUE,...]`` and ``--variant KEY=VALUE`` (as ``sweep`` reads them) as one
+    pipeline name and its variant; a key given twice, in either or across both, is refused in one line."""
+    from study.experiments.cases import PipelineChoice, parse_variants
+
+    choice = PipelineChoice.parse(args.pipeline)
+    extra = parse_variants(args.variant)
+    both = sorted(set(extra) & {k for k, _ in choice.overrides})
+    if both:
+        raise StudyError(f"variant key {both[0]!r} is given twice, in --pipeline {args.pipeline!r} and in --variant")
+    return choice.name, {**dict(choice.overrides), **extra}
+
+
 def cmd_run(args) -> int:
     from study.experiments.cases import path_fields
     from study.io import atomic_paths, check_output, dump_csv, dump_json
-    from study.pipelines import parse_variant_args, run_pipeline
+    from study.pipelines import run_pipeline
     from study.provenance import provenance
 
     if not args.out.endswith(".csv"):
@@ -192,7 +207,8 @@ def cmd_run(args) -> int:
         check_output(target)
     robot = _robot(args)
     trajectory = _trajectory(args, robot)
-    result = run_pipeline(args.pipeline, robot, trajectory, parse_variant_args(args.variant))
+    name, variant = _pipeline_and_variant(args)
+    result = run_pipeline(name, robot, trajectory, variant)
     meta = {"pipeline": result.pipeline, "variant": result.variant, "status": result.status,
             "message": result.message,
             "path": {**path_fields(_path_spec(args)), "units": "deg for plan and elevation, else SI"},
@@ -210,9 +226,10 @@ def cmd_run(args) -> int:
 
 def cmd_describe(args) -> int:
     from study.delta.library import load as load_robot
-    from study.pipelines import describe_pipeline, parse_variant_args
+    from study.pipelines import describe_pipeline
 
-    info = describe_pipeline(args.pipeline, load_robot(args.robot), parse_variant_args(args.variant))
+    name, variant = _pipeline_and_variant(args)
+    info = describe_pipeline(name, load_robot(args.robot), variant)
     if args.json:
         print(json.dumps(info, indent=2))
     else:
@@ -334,7 +351,7 @@ def _given_path_flags(args) -> list[str]:
 
 def cmd_sweep(args) -> int:
     from study.experiments import design, sweep as sw
-    from study.experiments.cases import build_cases, parse_range
+    from study.experiments.cases import build_cases, check_case_count, parse_range
     from study.delta.library import load as load_robot
     from study.paths import SWEEP
 
@@ -354,11 +371,15 @@ def cmd_sweep(args) -> int:
         choices = sw.check_choices([sw.PipelineChoice.parse(n) for n in names], args.variant)
         plans = parse_range(args.plan, "--plan")
         elevations = parse_range(args.elevation, "--elevation")
+        payloads = tuple(parse_range(args.payload, "--payload"))
+        # counted before any path is made (a product of sizes): 1e4 x 1e4 angles were built first
+        directions = {} if args.path.startswith("csv") else {"plans": len(plans), "elevations": len(elevations)}
+        check_case_count({"pipelines": len(choices), **directions, "robots": len(robots),
+                          "payloads": len(payloads)}, args.max_cases)
         if args.path.startswith("csv"):
             paths = [_path_spec(args, plan=plans[0], elevation=elevations[0])]
         else:
             paths = [_path_spec(args, plan=p, elevation=e) for e in elevations for p in plans]
-        payloads = tuple(parse_range(args.payload, "--payload"))
         cases = build_cases(choices, list(dict.fromkeys(paths)), tuple(robots), payloads, max_cases=args.max_cases)
     out = args.out or str(SWEEP.root)
     options = dict(vars(args))

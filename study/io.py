@@ -264,9 +264,9 @@ def _file_kind(mode: int) -> str:
     return "special file"
 
 
-def read_bounded_text(path: str | Path, what: str, max_bytes: int, encoding: str = "utf-8") -> str:
-    """The text of an input file (``what``: "robot file", "CSV path file"): a regular file of at most
-    ``max_bytes``, decoded with ``encoding``; a one-line ParameterError naming it otherwise.
+def read_bounded_bytes(path: str | Path, what: str, max_bytes: int) -> bytes:
+    """The bytes of an input file (``what``: "robot file", "CSV path file"): a regular file of at most
+    ``max_bytes``; a one-line ParameterError naming it otherwise.
 
     Opened non-blocking, so that a FIFO (which would block ``open`` until a writer appears) is seen and
     refused by ``fstat`` instead of hanging; devices and folders are refused the same way, and at most one
@@ -291,6 +291,15 @@ def read_bounded_text(path: str | Path, what: str, max_bytes: int, encoding: str
             raise ParameterError(f"{what} {path} cannot be read: {exc.strerror or exc}") from None
     if len(data) > max_bytes:
         raise ParameterError(f"{what} {path} is larger than {max_bytes} bytes (the limit)")
+    return data
+
+
+def read_bounded_text(path: str | Path, what: str, max_bytes: int, encoding: str = "utf-8") -> str:
+    """The text of an input file, read as ``read_bounded_bytes`` reads it (a regular file of at most
+    ``max_bytes``), decoded with ``encoding``; a one-line ParameterError naming it otherwise."""
+    from study.errors import ParameterError
+
+    data = read_bounded_bytes(path, what, max_bytes)
     try:
         return data.decode(encoding)
     except UnicodeDecodeError as exc:

@@ -417,6 +417,14 @@ def _read_csv_text(path: str, max_bytes: int) -> str:
     return read_bounded_text(path, "CSV path file", max_bytes, encoding="utf-8-sig")
 
 
+def _csv_number(text: str) -> float:
+    """A CSV cell as a float: decimal or exponent notation only. Python's ``float`` also reads digit
+    groups (``0.0_3`` is 0.03), which no CSV writer produces: such a cell is a typing error, refused."""
+    if "_" in text:
+        raise ValueError(text)
+    return float(text)
+
+
 def read_csv_samples(path: str, max_bytes: int = CSV_MAX_BYTES) -> np.ndarray:
     """The samples of a CSV path file, checked: shape (m, 4), columns t (s), x, y, z (m).
 
@@ -424,7 +432,14 @@ def read_csv_samples(path: str, max_bytes: int = CSV_MAX_BYTES) -> np.ndarray:
     and one row per sample; t strictly increasing, every value finite, at least ``CSV_MIN_ROWS`` rows.
     """
     text = _read_csv_text(path, max_bytes)
-    rows = [row for row in _csv.reader(io.StringIO(text)) if row and any(cell.strip() for cell in row)]
+    reader = _csv.reader(io.StringIO(text))
+    rows = []
+    try:
+        for row in reader:
+            if row and any(cell.strip() for cell in row):
+                rows.append(row)
+    except _csv.Error as exc:  # a field over the csv module's limit (131072 characters), a stray NUL...
+        raise ParameterError(f"CSV path file {path!r} line {reader.line_num + 1} is not CSV: {exc}") from None
     if not rows:
         raise ParameterError(f"CSV path file {path!r} is empty (need a header t,x,y,z and samples)")
     header = [cell.strip().lower() for cell in rows[0]]
@@ -432,12 +447,15 @@ def read_csv_samples(path: str, max_bytes: int = CSV_MAX_BYTES) -> np.ndarray:
     if missing:
         raise ParameterError(f"CSV path file {path!r} lacks column(s) {', '.join(missing)} in its header "
                              f"(need {','.join(CSV_COLUMNS)}, got {','.join(header)})")
+    twice = sorted({name for name in header if name and header.count(name) > 1})
+    if twice:  # which of the two was meant cannot be told (the first was taken silently)
+        raise ParameterError(f"CSV path file {path!r} names column {twice[0]} more than once in its header")
     columns = [header.index(name) for name in CSV_COLUMNS]
     samples = np.empty((len(rows) - 1, 4))
     for k, row in enumerate(rows[1:]):
         line_no = k + 2
         try:
-            samples[k] = [float(row[j]) for j in columns]
+            samples[k] = [_csv_number(row[j]) for j in columns]
         except IndexError:
             raise ParameterError(f"CSV path file {path!r} line {line_no} has {len(row)} fields, "
                                  f"fewer than its header's {len(header)}") from None

@@ -13,11 +13,12 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 
-from study.errors import StudyError
+from study.errors import StudyError, VariantError
 from study.delta.robot import Robot
 from study.pipelines import get_spec, parse_variant_args
 from study.pipelines.result import variant_label
-from study.delta.trajectory import PathSpec, Trajectory
+from study.delta.trajectory import CSV_MAX_BYTES, PathSpec, Trajectory, read_csv_samples
+from study.io import read_bounded_bytes
 
 #: The columns that identify a case (with ``chain``, a row of metrics.csv).
 CASE_KEY = ("robot", "pipeline", "variant", "path", "payload")
@@ -36,6 +37,17 @@ def variant_columns(frame_columns) -> list[str]:
     return sorted(c for c in frame_columns if c.startswith(VARIANT_PREFIX))
 
 
+def parse_variants(items: list[str] | None, where: str = "--variant") -> dict[str, str]:
+    """``KEY=VALUE`` items as a dict (``parse_variant_args``), a key given twice refused in one line naming
+    it (the last one silently won)."""
+    out = parse_variant_args(items)
+    keys = [item.partition("=")[0].strip() for item in items or []]
+    twice = sorted({k for k in keys if keys.count(k) > 1})
+    if twice:
+        raise VariantError(f"variant key {twice[0]!r} is given twice in {where}")
+    return out
+
+
 @dataclass(frozen=True)
 class PipelineChoice:
     """A pipeline and its variant overrides, e.g. ``simplified:flarm=azimuth,solver=lstsq``."""
@@ -46,7 +58,7 @@ class PipelineChoice:
     @classmethod
     def parse(cls, text: str) -> "PipelineChoice":
         name, _, rest = text.partition(":")
-        overrides = parse_variant_args([item for item in rest.split(",") if item]) if rest else {}
+        overrides = parse_variants([item for item in rest.split(",") if item], f"pipeline {text!r}") if rest else {}
         return cls(name.strip(), tuple(sorted(overrides.items())))
 
     def resolved(self) -> dict[str, str]:
@@ -138,20 +150,40 @@ class Case:
         runs: ``study.experiments.sweep.code_fingerprint``); a CSV path's content is hashed too."""
         payload = {"case": asdict(self), "robot": robot.to_dict(), "code": fingerprint}
         if self.path.kind == "csv":
-            try:
-                with open(self.path.csv, "rb") as fh:
-                    payload["csv_sha256"] = hashlib.sha256(fh.read()).hexdigest()
-            except OSError as exc:
-                raise StudyError(f"cannot read path file {self.path.csv}: {exc.strerror or exc}") from None
+            # read as the path itself reads it: a regular file of bounded size (a FIFO hung the sweep here,
+            # /dev/zero grew to gigabytes)
+            data = read_bounded_bytes(self.path.csv, "CSV path file", CSV_MAX_BYTES)
+            payload["csv_sha256"] = hashlib.sha256(data).hexdigest()
         return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:20]
 
     def trajectory(self, robot: Robot) -> Trajectory:
         return self.path.trajectory(robot)
 
 
+def check_path_file(path: PathSpec) -> None:
+    """A CSV path's file is a regular file of bounded size whose samples parse (a one-line ParameterError
+    otherwise), checked once before a sweep makes anything; other kinds of path have no file."""
+    if path.kind == "csv":
+        if not path.csv:
+            raise StudyError("a csv path needs a file: --path csv:FILE")
+        read_csv_samples(path.csv)
+
+
 #: Most cases one sweep may hold unless the caller raises the limit (``--max-cases``): the report's study
 #: is ~2e3 cases; a grid 10x larger is a day of work on 2 cores, more is almost surely a typing error.
 MAX_CASES = 20_000
+
+
+def check_case_count(sizes: dict[str, int], max_cases: int = MAX_CASES) -> int:
+    """The number of cases of a grid (the product of its axes' ``sizes``, e.g. ``{"plans": 72, ...}``),
+    refused in one line above ``max_cases`` before anything of the grid is built (a grid of 1e8 paths was
+    built first and grew to gigabytes)."""
+    n = math.prod(sizes.values())
+    if n > max_cases:
+        axes = " x ".join(f"{size} {name}" for name, size in sizes.items())
+        raise StudyError(f"the sweep would have {n} cases ({axes}), more than the limit {max_cases} "
+                         "(raise it with --max-cases if you mean it)")
+    return n
 
 
 def build_cases(choices: list[PipelineChoice], paths: list[PathSpec], robots: list[str] | tuple[str, ...] = ("",),
@@ -160,10 +192,8 @@ def build_cases(choices: list[PipelineChoice], paths: list[PathSpec], robots: li
     size checked here, before any work is done."""
     if not (choices and paths and robots and payloads):
         raise StudyError("no cases: give at least one pipeline, path, robot and payload")
-    n = len(choices) * len(paths) * len(robots) * len(payloads)
-    if n > max_cases:
-        raise StudyError(f"the sweep would have {n} cases, more than the limit {max_cases} "
-                         "(raise it with --max-cases if you mean it)")
+    check_case_count({"pipelines": len(choices), "paths": len(paths), "robots": len(robots),
+                      "payloads": len(payloads)}, max_cases)
     cases = []
     for choice in choices:
         variant = tuple(sorted(choice.resolved().items()))

@@ -29,25 +29,28 @@ import csv
 import gzip
 import io
 import json
+import os
 import sys
 import time
 from collections.abc import Mapping
+from contextlib import closing, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
 
-from study.experiments.cases import CASE_KEY, N_CHAINS, PATH_COLUMNS, Case, PipelineChoice, variant_columns
+from study.experiments.cases import (CASE_KEY, N_CHAINS, PATH_COLUMNS, Case, PipelineChoice, check_path_file,
+                                    parse_variants, variant_columns)
 from study.errors import StudyError, VariantError
 from study.io import atomic_path, read_metrics, sha256_file, write_csv, write_json
 from study.experiments.metrics import METRIC_UNITS, pair_metrics
 from study.delta.robot import Robot
 from study.paths import SweepDir
-from study.pipelines import get_spec, parse_variant_args
+from study.pipelines import get_spec
 from study.provenance import provenance
 from study.experiments.sweep.cache import (CacheEntry, aggregates_verify, cases_digest, code_fingerprint, folder_lock,
-                                          remove_stale_temporaries)
-from study.experiments.sweep.execute import RESULT_COLUMNS, SAMPLE_VALUES, Progress, run_cases
+                                          remove_irregular, remove_stale_temporaries)
+from study.experiments.sweep.execute import RESULT_COLUMNS, SAMPLE_VALUES, Progress, robot_of, run_cases
 
 @dataclass
 class SweepResult:
@@ -164,12 +167,47 @@ def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | 
     unknown = sorted({c.robot for c in cases} - set(robots))
     if unknown:
         raise StudyError(f"cases name robot {unknown[0]!r}, which was not given")
+    # Every input is checked before the folder is made: a sweep refused here leaves nothing behind.
+    for case in dict.fromkeys(Case("", (), c.path, c.robot, c.payload) for c in cases):
+        robot_of(case, robots)  # a negative payload, or a payload on a robot without its mass model
+        check_path_file(case.path)  # a CSV path: a regular file of bounded size that parses
+    fingerprints = {name: code_fingerprint(name) for name in dict.fromkeys(c.pipeline for c in cases)}
+    keyed = {case.key(robots[case.robot], fingerprints[case.pipeline]): case for case in cases}
     folder = SweepDir(Path(out_dir))
     start = time.monotonic()
+    with _removed_if_nothing_stored(folder) as stored:
+        result = _sweep_in(folder, keyed, robots, fingerprints, jobs, scheduler, progress, options, start, stored)
+    return result
+
+
+@contextmanager
+def _removed_if_nothing_stored(folder: SweepDir):
+    """On a failure before any case was stored (an unreachable scheduler, a full disk, Ctrl-C in the first
+    cases), remove what this sweep created: the lock file, an empty ``cases/`` and the folder itself when it
+    holds nothing else. Yields a one-item list the sweep counts its stored cases in."""
+    missing_parents = []
+    parent = folder.root.absolute().parent
+    while not os.path.lexists(parent) and parent != parent.parent:
+        missing_parents.insert(0, parent)
+        parent = parent.parent
+    created = [*missing_parents, *(p for p in (folder.root, folder.cases, folder.lock) if not os.path.lexists(p))]
+    stored = [0]
+    try:
+        yield stored
+    except BaseException:
+        if stored[0] == 0:
+            for path in reversed(created):  # the lock, then cases/, then the folder and its new parents
+                try:
+                    path.rmdir() if path.is_dir() and not path.is_symlink() else path.unlink()
+                except OSError:  # not empty, or already gone: leave it
+                    pass
+        raise
+
+
+def _sweep_in(folder, keyed, robots, fingerprints, jobs, scheduler, progress, options, start, stored):
+    """The sweep proper, under the folder's lock (``sweep`` has checked its inputs)."""
     with folder_lock(folder):
         remove_stale_temporaries(folder)
-        fingerprints = {name: code_fingerprint(name) for name in dict.fromkeys(c.pipeline for c in cases)}
-        keyed = {case.key(robots[case.robot], fingerprints[case.pipeline]): case for case in cases}
         entries = [CacheEntry(folder.cases, key) for key in keyed]
         states = {e.key: e.state() for e in entries}
         recomputed = sum(state == "corrupt" for state in states.values())
@@ -179,11 +217,13 @@ def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | 
         todo = [(key, keyed[key]) for key, state in states.items() if state != "ok"]
         bar = Progress(len(todo), sys.stderr.isatty() if progress is None else progress)
         failed = done = 0
-        for key, output in run_cases(todo, robots, jobs, scheduler):
-            CacheEntry(folder.cases, key).store(output)
-            done += 1
-            failed += int((output.metrics.status == "failed").any())
-            bar.update(done, failed)
+        with closing(run_cases(todo, robots, jobs, scheduler)) as finished:  # closed: its workers stop
+            for key, output in finished:
+                CacheEntry(folder.cases, key).store(output)
+                stored[0] += 1
+                done += 1
+                failed += int((output.metrics.status == "failed").any())
+                bar.update(done, failed)
         bar.close()
 
         digest = cases_digest(list(keyed))
@@ -195,8 +235,10 @@ def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | 
             return SweepResult(metrics, folder.root, len(keyed), 0, len(keyed), len(failures),
                                time.monotonic() - start, failures)
 
-        # No manifest while the tables are rewritten: a kill here leaves tables nothing vouches for.
+        # No manifest while the tables are rewritten: a kill here leaves tables nothing vouches for. A link,
+        # FIFO or device at one of the tables' names is removed (the sweep writes its own file there).
         folder.manifest.unlink(missing_ok=True)
+        remove_irregular(folder.aggregates)
         metrics = _metrics_frame(entries)
         v_cols = variant_columns(metrics.columns)
         write_csv(metrics, folder.metrics)
@@ -256,7 +298,7 @@ UNITS = {"plan": "deg", "elevation": "deg", "speed": "m/s", "distance": "m", "du
 
 def check_choices(choices: list[PipelineChoice], variant_args: list[str] | None) -> list[PipelineChoice]:
     """Apply ``--variant KEY=VALUE`` to every chosen pipeline that has KEY; error if none has it."""
-    extra = parse_variant_args(variant_args)
+    extra = parse_variants(variant_args)
     if not extra:
         return choices
     used = set()
@@ -266,6 +308,8 @@ def check_choices(choices: list[PipelineChoice], variant_args: list[str] | None)
         overrides = dict(choice.overrides)
         for key, value in extra.items():
             if key in keys:
+                if overrides.get(key, value) != value:  # which one was meant cannot be told
+                    raise VariantError(f"--variant {key}={value} contradicts --pipeline {choice}")
                 overrides[key] = value
                 used.add(key)
         out.append(PipelineChoice(choice.name, tuple(sorted(overrides.items()))))

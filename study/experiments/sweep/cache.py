@@ -7,6 +7,8 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
+import os
+import stat
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,23 +29,65 @@ CORE_SOURCES = ("study/delta/robot.py", "study/delta/trajectory.py", "study/delt
                 "study/pipelines/spec.py", "study/experiments/cases.py", "study/pipelines/result.py", "study/experiments/metrics.py", "study/experiments/sweep")
 
 
-def _source_files(entry: str) -> list[Path]:
-    path = Path(entry) if Path(entry).is_absolute() else ROOT / entry
+def _source_files(entry: str, root: Path) -> list[tuple[str, Path]]:
+    """The files of one declared source (a file or a folder, relative to ``root`` unless absolute), each
+    with the name it is hashed under: its path relative to ``root`` (POSIX separators), so that the same
+    tree gives the same name in every clone; a file outside the tree is named relative to its entry."""
+    path = Path(entry) if Path(entry).is_absolute() else root / entry
     files = sorted(path.rglob("*")) if path.is_dir() else [path]
-    return [f for f in files if f.is_file() and f.suffix in {".py", ".toml", ".xml"}]
+    out = []
+    for f in files:
+        if not (f.is_file() and f.suffix in {".py", ".toml", ".xml"}):
+            continue
+        try:
+            name = f.relative_to(root).as_posix()
+        except ValueError:
+            name = (Path(entry).name / f.relative_to(path)).as_posix() if path.is_dir() else Path(entry).name
+        out.append((name, f))
+    return out
 
 
-def code_fingerprint(pipeline: str) -> str:
+def code_fingerprint(pipeline: str, root: Path = ROOT) -> str:
     """Hash of the code a case of ``pipeline`` runs (``CORE_SOURCES``, the reference's and the pipeline's
-    declared sources) and of the versions of the core packages and of the pipeline's engines."""
+    declared sources, each file by its path relative to ``root`` and its bytes) and of the versions of the
+    core packages and of the pipeline's engines. The same commit in two clones gives the same fingerprint
+    (absolute paths made every clone's cache keys its own)."""
     specs = [get_spec(REFERENCE), get_spec(pipeline)]
     packages = sorted({*CORE_PACKAGES, *(p for s in specs for p in s.packages)})
     h = hashlib.sha256(json.dumps(package_versions(packages), sort_keys=True).encode())
     for entry in dict.fromkeys([*CORE_SOURCES, *(e for s in specs for e in s.sources)]):
-        for file in _source_files(entry):
-            h.update(str(file).encode())
+        for name, file in _source_files(entry, Path(root)):
+            h.update(name.encode())
             h.update(file.read_bytes())
     return h.hexdigest()[:16]
+
+
+def is_regular_file(path: Path) -> bool:
+    """``path`` is a regular file itself (``lstat``: a symbolic link, even to a regular file, is not): only
+    such a file is read as a cached table. A FIFO blocked the sweep forever, ``/dev/zero`` grew without end."""
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
+def remove_irregular(paths) -> int:
+    """Remove whatever is at ``paths`` that is not a regular file (a link itself, never its target; a FIFO;
+    a device node), so that the sweep can write its own file there; folders are left (the write refuses
+    them in one line). Under the folder's lock these names are the sweep's own. Returns how many went."""
+    n = 0
+    for path in paths:
+        try:
+            mode = os.lstat(path).st_mode
+        except OSError:
+            continue
+        if not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):
+            try:
+                os.unlink(path)
+                n += 1
+            except OSError:
+                pass
+    return n
 
 
 @dataclass(frozen=True)
@@ -56,9 +100,14 @@ class CacheEntry:
     options = property(lambda self: self.folder / f"{self.key}.options.json")
     done = property(lambda self: self.folder / f"{self.key}.done.json")
 
+    @property
+    def files(self) -> tuple[Path, ...]:
+        return (self.metrics, self.samples, self.options, self.done)
+
     def store(self, output) -> None:
         """Store a ``CaseOutput``: the data files first, then ``done.json`` with their checksums: a case counts as cached only once
-        that file exists and verifies."""
+        that file exists and verifies. A link, FIFO or device left at one of its names is removed first."""
+        remove_irregular(self.files)
         write_csv(output.samples, self.samples, gzip_level=1)
         write_json(output.options, self.options)
         write_csv(output.metrics.assign(case=self.key), self.metrics)
@@ -68,8 +117,10 @@ class CacheEntry:
 
     def state(self) -> str:
         """``missing`` (never finished), ``ok`` (every checksum and row count verifies) or ``corrupt``."""
-        if not self.done.exists():
+        if not os.path.lexists(self.done):
             return "missing"
+        if not all(is_regular_file(p) for p in self.files):
+            return "corrupt"  # never opened: a FIFO would block, a link may lead anywhere
         try:
             done = json.loads(self.done.read_text())
             files = (self.metrics, self.samples, self.options)
@@ -88,9 +139,14 @@ def folder_lock(folder: SweepDir):
     """Hold the folder's lock for the duration; a second sweep on the same folder is refused in one line."""
     try:
         folder.root.mkdir(parents=True, exist_ok=True)
-        fh = open(folder.lock, "a")
+        # Non-blocking and not following a link: a FIFO at the lock's name would block ``open`` for ever.
+        fd = os.open(folder.lock, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NONBLOCK | os.O_NOFOLLOW, 0o666)
     except OSError as exc:
-        raise StudyError(f"cannot use {folder.root} as a sweep folder: {exc.strerror or exc}") from None
+        raise StudyError(f"cannot use {folder.root} as a sweep folder: {exc.strerror or exc} ({folder.lock})") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise StudyError(f"cannot use {folder.root} as a sweep folder: {folder.lock} is not a regular file")
+    fh = os.fdopen(fd, "a")
     try:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -122,6 +178,8 @@ def cases_digest(keys: list[str]) -> str:
 def aggregates_verify(folder: SweepDir, digest: str, n_rows: int) -> bool:
     """The aggregate tables exist, were built from exactly these cases (the manifest's digest) and are
     the files the manifest vouches for (SHA-256), with the expected number of metrics rows."""
+    if not all(is_regular_file(p) for p in (folder.manifest, *folder.aggregates)):
+        return False
     try:
         manifest = json.loads(folder.manifest.read_text())
         tables = manifest.get("tables", {})
@@ -133,3 +191,56 @@ def aggregates_verify(folder: SweepDir, digest: str, n_rows: int) -> bool:
         return False
 
 
+
+
+def verify_tables(folder: SweepDir) -> dict:
+    """Check a finished sweep's tables against its manifest before anything reads them for a report; return
+    the manifest. StudyError, in one line naming the table, when the manifest does not vouch for them:
+
+    - each aggregate table is a regular file whose SHA-256 is the manifest's;
+    - ``metrics.csv`` holds ``N_CHAINS`` rows for each of the manifest's ``n_cases`` cases, its case keys
+      are the manifest's (their digest), and ``n_run + n_cached = n_cases``;
+    - every table's row count is the manifest's.
+
+    An edited value (``max_abs_omega_error=0.5``) changes a checksum; an edited count (``n_cases=999999``)
+    disagrees with the table it counts.
+    """
+    where = folder.manifest
+    if not is_regular_file(where):
+        raise StudyError(f"no sweep manifest at {where} (a regular file); run the sweep again")
+    try:
+        manifest = json.loads(where.read_text())
+        tables = manifest["tables"]
+        n_cases = manifest["n_cases"]
+        if not isinstance(tables, dict) or not isinstance(n_cases, int) or isinstance(n_cases, bool):
+            raise TypeError
+    except (OSError, ValueError, KeyError, TypeError):
+        raise StudyError(f"the sweep manifest {where} is unreadable or lacks its tables and n_cases") from None
+    for path in folder.aggregates:
+        entry = tables.get(path.name)
+        if not isinstance(entry, dict) or "sha256" not in entry:
+            raise StudyError(f"the sweep manifest {where} does not vouch for {path.name}")
+        if not is_regular_file(path):
+            raise StudyError(f"sweep table {path} is missing or not a regular file")
+        if sha256_file(path) != entry["sha256"]:
+            raise StudyError(f"sweep table {path} is not the one its manifest vouches for (SHA-256 differs): "
+                             "it was edited or replaced; run the sweep again")
+    try:
+        metrics = read_metrics(folder.metrics)
+        comparison_rows = len(pd.read_csv(folder.paper_comparison, usecols=[0])) if folder.paper_comparison.stat().st_size else 0
+    except (OSError, ValueError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise StudyError(f"sweep table {folder.metrics} cannot be read: {str(exc).splitlines()[0]}") from None
+    keys = list(dict.fromkeys(metrics.get("case", pd.Series(dtype=str))))
+    counts = {"metrics.csv": len(metrics), "paper_comparison.csv": comparison_rows}
+    for name, rows in counts.items():
+        if tables.get(name, {}).get("rows") != rows:
+            raise StudyError(f"the sweep manifest {where} says {tables.get(name, {}).get('rows')} rows of {name}, "
+                             f"the table has {rows}")
+    if len(keys) != n_cases or len(metrics) != N_CHAINS * n_cases:
+        raise StudyError(f"the sweep manifest {where} says {n_cases} cases, {folder.metrics} holds {len(keys)} "
+                         f"({len(metrics)} rows)")
+    if manifest.get("cases_digest") != cases_digest(keys):
+        raise StudyError(f"the case keys of {folder.metrics} are not the ones its manifest {where} names")
+    if manifest.get("n_run", -1) + manifest.get("n_cached", -1) != n_cases:
+        raise StudyError(f"the sweep manifest {where} is inconsistent: n_run + n_cached is not n_cases")
+    return manifest

@@ -36,7 +36,9 @@ class CaseOutput:
     options: dict = field(default_factory=dict)  # the pipeline's solver settings (PipelineResult.options)
 
 
-def _robot_of(case: Case, robots: Mapping[str, Robot]) -> Robot:
+def robot_of(case: Case, robots: Mapping[str, Robot]) -> Robot:
+    """The robot a case runs: its named robot, carrying the case's payload (ParameterError for a negative
+    payload, or a payload on a robot without a mass model)."""
     robot = robots[case.robot]
     if case.payload:
         from study.delta.robot import with_payload  # the mass model (issue 12)
@@ -102,7 +104,7 @@ class Progress:
 
 
 def _run_case_for(case: Case, robots: Mapping[str, Robot]) -> CaseOutput:
-    return run_case(case, _robot_of(case, robots))
+    return run_case(case, robot_of(case, robots))
 
 
 def run_cases(todo: list[tuple[str, Case]], robots: Mapping[str, Robot], jobs: int, scheduler: str | None):
@@ -131,11 +133,32 @@ def run_cases(todo: list[tuple[str, Case]], robots: Mapping[str, Robot], jobs: i
                 yield futures[future], future.result()
         except BaseException:
             # Ctrl-C, a kill of the generator, or an error: stop the workers now rather than after their cases.
+            # The processes are taken before shutdown(), which forgets them (it sets ``_processes`` to None:
+            # taken after it, the list was empty and the sweep went on for a minute, until the workers had
+            # finished their cases). There is no public API to stop them.
+            processes = list((getattr(pool, "_processes", None) or {}).values())
             pool.shutdown(wait=False, cancel_futures=True)
-            for process in list((getattr(pool, "_processes", None) or {}).values()):  # no public API to stop them
-                process.terminate()
+            _stop_workers(processes)
             raise
         pool.shutdown(wait=True)
+
+
+#: Seconds a terminated worker is given to exit before it is killed.
+WORKER_STOP_GRACE_S = 2.0
+
+
+def _stop_workers(processes) -> None:
+    """Terminate the workers (SIGTERM: they ignore only SIGINT), kill those still alive after
+    ``WORKER_STOP_GRACE_S``, and reap them all, so that none outlives the sweep that started it."""
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    deadline = time.monotonic() + WORKER_STOP_GRACE_S
+    for process in processes:
+        process.join(max(0.0, deadline - time.monotonic()))
+        if process.is_alive():
+            process.kill()
+            process.join()
 
 
 #: Linux prctl option: the signal a process receives when its parent dies.
