@@ -178,3 +178,52 @@ def test_pipeline_status_still_sees_its_own_warnings(monkeypatch, capsys):
     monkeypatch.setitem(cli.COMMANDS, "describe", records)
     assert main(["describe", "--pipeline", "loop-closure"]) == 0
     assert seen == [11] and capsys.readouterr().err == ""
+
+
+# ---- argument checks: empty law, variant keys twice, NAME:K=V in run, a grid counted before it is built ----
+
+@pytest.mark.parametrize("args, message", [
+    (["run", "--pipeline", "loop-closure", "--law", ""], "--law must name a motion law"),  # was the default law
+    (["run", "--pipeline", "simplified", "--variant", "solver=lu", "--variant", "solver=lstsq"],
+     "'solver' is given twice"),
+    (["run", "--pipeline", "simplified:solver=lu,solver=lstsq"], "'solver' is given twice"),
+    (["run", "--pipeline", "simplified:solver=lu", "--variant", "solver=lstsq"], "'solver' is given twice"),
+    (["sweep", "--pipeline", "simplified", "--variant", "solver=lu", "--variant", "solver=lu"],
+     "'solver' is given twice"),
+    (["sweep", "--pipeline", "simplified:solver=lu", "--variant", "solver=lstsq"], "contradicts"),
+    (["sweep", "--pipeline", "loop-closure", "--law", "", "--plan", "0", "--elevation", "0"],
+     "--law must name a motion law"),
+])
+def test_ambiguous_arguments_are_one_line_exit_2_and_leave_nothing(tmp_path, capsys, args, message):
+    """Regression: --law '' meant the default law, and a variant key given twice was taken silently (the
+    last one won)."""
+    out = tmp_path / ("x.csv" if args[0] == "run" else "sweep")
+    assert main([*args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err and message in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_run_takes_the_variant_in_the_pipeline_name_as_sweep_does(tmp_path):
+    """Regression: `run --pipeline NAME:K=V` was refused ('unknown pipeline') while `sweep` accepted it."""
+    named, flagged = tmp_path / "named.csv", tmp_path / "flagged.csv"
+    common = ["--law", "cycloidal", "--distance", "0.01", "--duration", "0.02"]
+    assert main(["run", "--pipeline", "simplified:solver=lstsq", *common, "--out", str(named)]) == 0
+    assert main(["run", "--pipeline", "simplified", "--variant", "solver=lstsq", *common, "--out", str(flagged)]) == 0
+    assert json.loads(named.with_suffix(".json").read_text())["variant"]["solver"] == "lstsq"
+    a, b = pd.read_csv(named), pd.read_csv(flagged)
+    pd.testing.assert_frame_equal(a, b)  # the same pipeline, variant and path: the same numbers
+
+
+def test_sweep_grid_is_counted_before_any_path_is_built(tmp_path, capsys, monkeypatch):
+    """Regression: --plan 0:9999:1 --elevation 0:9999:1 built its 1e8 paths (2 GB and growing) before
+    --max-cases was checked."""
+    def built(*args, **kwargs):
+        raise AssertionError("a path was built before the grid was counted")
+    monkeypatch.setattr(cli, "_path_spec", built)
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--pipeline", "loop-closure", "--plan", "0:9999:1", "--elevation", "0:9999:1",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "100000000 cases" in err and "more than the limit" in err and "\n" not in err, err
+    assert not out.exists()

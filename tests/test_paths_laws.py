@@ -203,6 +203,14 @@ BAD_CSV = {
     "text value": ("t,x,y,z\n0,0,0,-0.8\n0.1,a,0,-0.8\n0.2,0,0,-0.8\n0.3,0,0,-0.8\n", "not a number"),
     "short row": ("t,x,y,z\n0,0,0,-0.8\n0.1,0,0\n0.2,0,0,-0.8\n0.3,0,0,-0.8\n", "fields"),
     "empty": ("", "empty"),
+    # Python's float reads digit groups: 0.0_3 was taken as 0.03
+    "digit groups": ("t,x,y,z\n0,0,0,-0.8\n0.1,0.0_3,0,-0.8\n0.2,0,0,-0.8\n0.3,0,0,-0.8\n", "not a number"),
+    # the first of two x columns was taken silently
+    "column twice": ("t,x,y,z,x\n0,0,0,-0.8,1\n0.1,0,0,-0.8,1\n0.2,0,0,-0.8,1\n0.3,0,0,-0.8,1\n",
+                     "column x more than once"),
+    # a field over the csv module's limit (131072 characters) was an internal error (exit 3)
+    "field too long": ("t,x,y,z\n0,0,0,-0.8\n0.1," + "1" * 131073 + ",0,-0.8\n0.2,0,0,-0.8\n0.3,0,0,-0.8\n",
+                       "line 3 is not CSV"),
 }
 
 

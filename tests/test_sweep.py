@@ -271,3 +271,161 @@ def test_case_keys_that_look_like_numbers_stay_text(tmp_path):
     write_csv(pd.DataFrame({"case": ["723874895715e1105373", "00000000000000000012"], "label": ["a", "b"],
                             "message": ["", ""], "status": ["ok", "ok"]}), tmp_path / "m.csv")
     assert list(read_metrics(tmp_path / "m.csv").case) == ["723874895715e1105373", "00000000000000000012"]
+
+
+# ---- bad inputs, tampered caches, failed sweeps ----
+
+import contextlib
+import dataclasses
+import errno
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+from study.paths import ROOT
+
+#: Seconds before a test that would hang (a FIFO opened for reading, /dev/zero read to its end) fails
+#: instead; a guard against a hang, not a timing (the sweeps below take a few seconds on a loaded machine).
+HANG_GUARD_S = 120
+
+
+@contextlib.contextmanager
+def hang_guard(seconds=HANG_GUARD_S):
+    def alarm(signum, frame):
+        raise TimeoutError(f"still blocked after {seconds} s")
+    previous = signal.signal(signal.SIGALRM, alarm)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def _tree_copy(dest: Path) -> Path:
+    """A copy of the project's code (study/ and the metadata): another clone of the same commit."""
+    shutil.copytree(ROOT / "study", dest / "study", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT / "pyproject.toml", dest / "pyproject.toml")
+    return dest
+
+
+def _fingerprint_in(tree: Path, pipeline: str) -> str:
+    code = ("import sys, study; from study.experiments.sweep import code_fingerprint; "
+            "assert study.__file__.startswith(sys.argv[1]), study.__file__; print(code_fingerprint(sys.argv[2]))")
+    env = {**os.environ, "PYTHONPATH": str(tree), "PYTHONDONTWRITEBYTECODE": "1"}
+    out = subprocess.run([sys.executable, "-c", code, str(tree), pipeline], cwd=tree, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def test_code_fingerprint_is_the_same_in_two_clones_and_follows_one_byte(tmp_path):
+    """Regression: the fingerprint hashed absolute file paths, so the same commit in two clones gave
+    different case keys and a cache never served another clone."""
+    a, b = _tree_copy(tmp_path / "a"), _tree_copy(tmp_path / "b")
+    assert _fingerprint_in(a, "lumped-mass") == _fingerprint_in(b, "lumped-mass") == code_fingerprint("lumped-mass")
+    source = b / "study" / "pipelines" / "lumped_mass.py"  # one of the pipeline's declared sources
+    source.write_bytes(source.read_bytes() + b" ")
+    assert _fingerprint_in(b, "lumped-mass") != _fingerprint_in(a, "lumped-mass")
+
+
+def _replace_by_fifo(path: Path) -> None:
+    path.unlink()
+    os.mkfifo(path)
+
+
+def _replace_by_link(path: Path, target) -> None:
+    path.unlink()
+    path.symlink_to(target)
+
+
+def test_cached_case_that_is_a_fifo_a_dev_zero_link_or_a_link_is_recomputed(robot, tmp_path):
+    """Regression: a cached case replaced by a FIFO or a link to /dev/zero hung the sweep; a symlinked
+    cached case (its own content, moved aside) failed the sweep instead of being recomputed."""
+    cases = lc_cases([0.0, 60.0, 120.0], [45.0])
+    sweep(cases, robot, tmp_path, progress=False)
+    good = read_metrics(tmp_path / "metrics.csv").drop(columns=["us_per_sample", "setup_ms"])
+    first, second, third = sorted((tmp_path / "cases").glob("*.done.json"))
+    key = lambda done: done.name[: -len(".done.json")]  # noqa: E731
+    _replace_by_fifo(tmp_path / "cases" / f"{key(first)}.metrics.csv")
+    _replace_by_link(tmp_path / "cases" / f"{key(second)}.samples.csv.gz", "/dev/zero")
+    moved = tmp_path / "elsewhere.done.json"
+    shutil.copy(third, moved)
+    _replace_by_link(third, moved)
+    with hang_guard():
+        again = sweep(cases, robot, tmp_path, progress=False)
+    assert (again.n_run, again.n_recomputed) == (3, 3)
+    pd.testing.assert_frame_equal(read_metrics(tmp_path / "metrics.csv").drop(columns=["us_per_sample", "setup_ms"]),
+                                  good)
+    assert all(p.is_file() and not p.is_symlink() for p in (tmp_path / "cases").iterdir())
+    assert moved.is_file()  # the link's target is left alone
+
+
+def test_aggregate_table_or_manifest_that_is_a_fifo_is_rebuilt(robot, tmp_path):
+    """Regression: a FIFO in place of metrics.csv hung the rerun instead of being rebuilt."""
+    cases = lc_cases([0.0, 90.0], [45.0])
+    sweep(cases, robot, tmp_path, progress=False)
+    good = (tmp_path / "metrics.csv").read_text()
+    for name in ("metrics.csv", "manifest.json"):
+        _replace_by_fifo(tmp_path / name)
+        with hang_guard():
+            again = sweep(cases, robot, tmp_path, progress=False)
+        assert again.n_run == 0 and (tmp_path / name).is_file()
+        assert (tmp_path / "metrics.csv").read_text() == good
+        assert json.loads((tmp_path / "manifest.json").read_text())["n_cases"] == 2
+
+
+def _no_inertia(robot):
+    return dataclasses.replace(robot, inertia=None, name="no-inertia")
+
+
+@pytest.mark.parametrize("what", ["negative payload", "payload without inertia", "missing csv", "fifo csv",
+                                  "dev zero csv", "malformed scheduler"])
+def test_sweep_refused_before_running_leaves_no_folder_and_no_lock(robot, tmp_path, monkeypatch, what):
+    """Regression: --payload -1, a payload on a robot without [inertia], a bad --scheduler or a missing CSV
+    left the sweep's folder and its .lock behind; a FIFO CSV hung it and /dev/zero grew to gigabytes."""
+    out = tmp_path / "new" / "sweep"
+    fifo = tmp_path / "fifo.csv"
+    os.mkfifo(fifo)
+    csv_path = {"missing csv": str(tmp_path / "none.csv"), "fifo csv": str(fifo), "dev zero csv": "/dev/zero"}
+    kw, robot_used, words = {}, robot, {"negative payload": "payload", "payload without inertia": "inertia",
+                                        "malformed scheduler": "Dask scheduler"}.get(what, "CSV path file")
+    if what in csv_path:
+        from study.delta.trajectory import PathSpec
+        cases = build_cases([PipelineChoice.parse("loop-closure")], [PathSpec(kind="csv", csv=csv_path[what])])
+    else:
+        payload = -1.0 if what == "negative payload" else 1.0
+        cases = build_cases([PipelineChoice.parse("loop-closure")], line_paths([0.0], [45.0], **SHORT),
+                            payloads=(payload,))
+    if what == "payload without inertia":
+        robot_used = _no_inertia(robot)
+    if what == "malformed scheduler":
+        pytest.importorskip("distributed")
+        from study.experiments.sweep import execute as sweep_execute
+        monkeypatch.setattr(sweep_execute, "DASK_CONNECT_TIMEOUT_S", 1.0)
+        kw["scheduler"] = "not a scheduler::"
+    with hang_guard(), pytest.raises(StudyError) as info:
+        sweep(cases, robot_used, out, progress=False, **kw)
+    assert words in str(info.value) and "\n" not in str(info.value)
+    assert not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("existing", [False, True])
+def test_full_disk_on_the_first_case_leaves_no_empty_cases_folder(robot, tmp_path, monkeypatch, existing):
+    """Regression: ENOSPC while storing the first case left an empty cases/ folder (and the .lock)."""
+    import study.io
+
+    out = tmp_path / "sweep"
+    if existing:
+        out.mkdir()
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(study.io, "dump_csv", full)
+    with pytest.raises(StudyError, match="No space left"):
+        sweep(lc_cases([0.0], [45.0]), robot, out, progress=False)
+    assert out.exists() == existing
+    if existing:
+        assert list(out.iterdir()) == []

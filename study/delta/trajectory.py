@@ -439,7 +439,7 @@ def read_csv_samples(path: str, max_bytes: int = CSV_MAX_BYTES) -> np.ndarray:
             if row and any(cell.strip() for cell in row):
                 rows.append(row)
     except _csv.Error as exc:  # a field over the csv module's limit (131072 characters), a stray NUL...
-        raise ParameterError(f"CSV path file {path!r} line {reader.line_num + 1} is not CSV: {exc}") from None
+        raise ParameterError(f"CSV path file {path!r} line {reader.line_num} is not CSV: {exc}") from None
     if not rows:
         raise ParameterError(f"CSV path file {path!r} is empty (need a header t,x,y,z and samples)")
     header = [cell.strip().lower() for cell in rows[0]]

@@ -520,8 +520,38 @@ def _status_counts(metrics: pd.DataFrame) -> list[str]:
             + "; ".join(f"`{label}` {status}: {n}" for (label, status), n in counts.items()) + "."]
 
 
+def verify_inputs(results: Path) -> None:
+    """Called before anything is read or drawn: the sweep's tables are the ones its manifest vouches for
+    (SHA-256, row and case counts: ``study.experiments.sweep.verify_tables``; an edited value or count was
+    reported as if measured), and the sweep holds what the report reads (a sweep without the stated model
+    stopped the report half-way, its figures drawn). A StudyError in one line otherwise."""
+    import inspect
+
+    from study.experiments.sweep.cache import verify_tables
+    from study.errors import StudyError
+    from study.pipelines import REFERENCE
+    from study.report.figures import fig5_deviation
+
+    sweep = ResultsDir(results).sweep
+    verify_tables(sweep)
+    metrics = read_metrics(sweep.metrics)
+    missing = []
+    absent = [f"v_{key}" for key in get_spec(STATED_MODEL).variants if f"v_{key}" not in metrics.columns]
+    if absent or not (metrics.pipeline == STATED_MODEL).any():
+        missing.append(f"cases of the stated model '{STATED_MODEL}'" + (f" (columns {', '.join(absent)})" if absent else ""))
+    elevation = inspect.signature(fig5_deviation.make).parameters["elevation"].default  # Figure 5's own
+    if not ((metrics.pipeline != REFERENCE) & (metrics.path_kind == "line") & (metrics.law == "constant")
+            & (metrics.elevation == elevation)).any():
+        missing.append(f"constant-speed lines at elevation {elevation:g} deg of a pipeline other than {REFERENCE} "
+                       "(Figure 5)")
+    if missing:
+        raise StudyError(f"the sweep {sweep.root} lacks what the report reads: {'; '.join(missing)} (its pipelines: "
+                         f"{', '.join(sorted(set(metrics.pipeline)))}); sweep the study with 'make report'")
+
+
 def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     results, out = Path(results), ReportDir(Path(report_dir))
+    verify_inputs(results)
     # Every input first: a missing one stops the report before any figure is redrawn.
     data = StudyData.load(results)
     metrics = data.metrics
