@@ -72,7 +72,7 @@ def test_describe_and_bench_json(capsys):
     assert bench["loop-closure"]["us_per_sample"] > 0
 
 
-# ---- issue 16: outputs are never unsafe or half-written; every failure is one line ----
+# ---- outputs are never unsafe or half-written; every failure is one line ----
 
 def _one_error_line(capsys) -> str:
     err = capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""Output files (issue 16): only a missing target or a regular file is replaced, files written together
+"""Output files: only a missing target or a regular file is replaced, files written together
 appear together or not at all, and a failed write (a full disk) is one StudyError with nothing left."""
 
 import errno

@@ -1,4 +1,4 @@
-"""Motion laws, the pick-and-place cycle and CSV paths (issue 11), checked against independent references:
+"""Motion laws, the pick-and-place cycle and CSV paths, checked against independent references:
 polynomial algebra, finite differences, integrals, and cubic splines' exactness on cubics."""
 
 import math

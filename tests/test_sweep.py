@@ -49,7 +49,7 @@ def test_metrics_rows_cache_and_resume(robot, tmp_path):
 
 
 def test_corrupt_cached_case_is_recomputed_never_used(robot, tmp_path, capsys):
-    """Regression (issue 16): a cached case cut to its header, or a changed value, was used as it was."""
+    """Regression: a cached case cut to its header, or a changed value, was used as it was."""
     cases = lc_cases([0.0, 90.0], [45.0])
     sweep(cases, robot, tmp_path, progress=False)
     good = read_metrics(tmp_path / "metrics.csv")
@@ -66,7 +66,7 @@ def test_corrupt_cached_case_is_recomputed_never_used(robot, tmp_path, capsys):
 
 
 def test_rerun_never_keeps_another_sweeps_tables(robot, tmp_path):
-    """Regression (issue 16): sweep A, then sweep B on the same folder killed after it replaced
+    """Regression: sweep A, then sweep B on the same folder killed after it replaced
     metrics.csv and before manifest.json; rerunning A kept B's rows."""
     a = lc_cases([0.0], [45.0])
     b = lc_cases([0.0, 60.0, 120.0], [45.0])
@@ -134,7 +134,7 @@ def test_unknown_variant_is_refused_before_any_work():
 def test_range_parsing_and_bounded_grids():
     assert parse_range("0:355:5")[-1] == 355.0 and len(parse_range("0:355:5")) == 72
     assert parse_range("0,20,45") == [0.0, 20.0, 45.0]
-    for text in ("10:0:5", "0:inf:5", "nan", ","):
+    for text in ("10:0:5", "0:inf:5", "nan", ",", "0:3_60:5", "4_5"):  # digit groups: "4_5" was read as 45
         with pytest.raises(StudyError, match="START:STOP:STEP"):
             parse_range(text)
     for text in ("0:1e308:1", "0:360:1e-300"):  # regression: these grew to 10 GiB
@@ -174,7 +174,7 @@ def test_regression_flags_drift_missing_new_and_failed(robot, tmp_path):
 
 
 def test_gutted_or_infinite_baseline_fails(robot, tmp_path):
-    """Regression (issue 16): a header-only baseline gave '0 rows compared ... 0 drifted' and exit 0; an
+    """Regression: a header-only baseline gave '0 rows compared ... 0 drifted' and exit 0; an
     inf in the baseline made the tolerance infinite."""
     sweep(lc_cases([0.0, 90.0], [45.0]), robot, tmp_path, progress=False)
     base = read_metrics(tmp_path / "metrics.csv")
@@ -292,10 +292,16 @@ from study.paths import ROOT
 HANG_GUARD_S = 120
 
 
+class StillBlocked(BaseException):
+    """Raised by ``hang_guard``: not an OSError (TimeoutError is one, and the code under test may catch those)
+    nor an Exception, so that no handler of the code under test takes it for an ordinary failure."""
+
+
 @contextlib.contextmanager
 def hang_guard(seconds=HANG_GUARD_S):
     def alarm(signum, frame):
-        raise TimeoutError(f"still blocked after {seconds} s")
+        signal.alarm(5)  # and again, should something catch it and block once more
+        raise StillBlocked(f"still blocked after {seconds} s")
     previous = signal.signal(signal.SIGALRM, alarm)
     signal.alarm(seconds)
     try:

@@ -217,6 +217,8 @@ def parse_range(text: str, name: str = "angles") -> list[float]:
     """``START:STOP:STEP``, STOP inclusive when it falls on the grid; or a single number; or a comma-separated
     list. Non-finite values and ranges of more than ``MAX_RANGE_POINTS`` values are refused in one line."""
     try:
+        if "_" in text:  # Python's float reads digit groups ("1_0" is 10): no one means that here
+            raise ValueError
         if ":" in text:
             start, stop, step = (float(x) for x in text.split(":"))
             if not all(math.isfinite(x) for x in (start, stop, step)) or step <= 0 or stop < start:

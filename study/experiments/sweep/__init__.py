@@ -5,7 +5,7 @@ parameters, and a fingerprint of the package versions and of the code that case 
 the pipeline's own declared sources), so an interrupted sweep resumes where it stopped and a rerun with the
 same inputs does no work. A case that fails is recorded (``status``, ``message``) and the sweep goes on.
 
-What a table promises (issue 16):
+What a table promises:
 
 - One sweep at a time per folder: a lock (``DIR/.lock``, ``fcntl.flock``) is held for the whole sweep; a
   second sweep on the same folder refuses in one line.

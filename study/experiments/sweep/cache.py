@@ -241,6 +241,7 @@ def verify_tables(folder: SweepDir) -> dict:
                          f"({len(metrics)} rows)")
     if manifest.get("cases_digest") != cases_digest(keys):
         raise StudyError(f"the case keys of {folder.metrics} are not the ones its manifest {where} names")
-    if manifest.get("n_run", -1) + manifest.get("n_cached", -1) != n_cases:
+    counted = [manifest.get(k) for k in ("n_run", "n_cached")]
+    if not all(isinstance(c, int) and not isinstance(c, bool) for c in counted) or sum(counted) != n_cases:
         raise StudyError(f"the sweep manifest {where} is inconsistent: n_run + n_cached is not n_cases")
     return manifest

@@ -41,7 +41,7 @@ def robot_of(case: Case, robots: Mapping[str, Robot]) -> Robot:
     payload, or a payload on a robot without a mass model)."""
     robot = robots[case.robot]
     if case.payload:
-        from study.delta.robot import with_payload  # the mass model (issue 12)
+        from study.delta.robot import with_payload  # the mass model
         robot = with_payload(robot, case.payload)
     return robot
 
