@@ -182,15 +182,19 @@ def test_pipeline_status_still_sees_its_own_warnings(monkeypatch, capsys):
 
 # ---- argument checks: empty law, variant keys twice, NAME:K=V in run, a grid counted before it is built ----
 
+#: A one-case sweep (should a refusal not happen, the sweep is short).
+ONE_SHORT_LINE = ["--plan", "0", "--elevation", "0", "--duration", "0.02"]
+
+
 @pytest.mark.parametrize("args, message", [
     (["run", "--pipeline", "loop-closure", "--law", ""], "--law must name a motion law"),  # was the default law
     (["run", "--pipeline", "simplified", "--variant", "solver=lu", "--variant", "solver=lstsq"],
      "'solver' is given twice"),
     (["run", "--pipeline", "simplified:solver=lu,solver=lstsq"], "'solver' is given twice"),
     (["run", "--pipeline", "simplified:solver=lu", "--variant", "solver=lstsq"], "'solver' is given twice"),
-    (["sweep", "--pipeline", "simplified", "--variant", "solver=lu", "--variant", "solver=lu"],
+    (["sweep", "--pipeline", "simplified", "--variant", "solver=lu", "--variant", "solver=lu", *ONE_SHORT_LINE],
      "'solver' is given twice"),
-    (["sweep", "--pipeline", "simplified:solver=lu", "--variant", "solver=lstsq"], "contradicts"),
+    (["sweep", "--pipeline", "simplified:solver=lu", "--variant", "solver=lstsq", *ONE_SHORT_LINE], "contradicts"),
     (["sweep", "--pipeline", "loop-closure", "--law", "", "--plan", "0", "--elevation", "0"],
      "--law must name a motion law"),
 ])
