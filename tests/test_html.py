@@ -2,6 +2,7 @@
 one file, nothing loaded from outside; and, where a Chromium is installed, what a real browser draws."""
 
 import base64
+import os
 import re
 import shutil
 import subprocess
@@ -222,6 +223,9 @@ def test_generated_report(generated_report):
 def browser() -> str:
     """The Chromium executable (the test is skipped, before any report is made, where there is none)."""
     found = next((path for name in BROWSERS if (path := shutil.which(name))), None)
+    if found is None and os.environ.get("CI"):
+        # CI installs Chromium first (.ci/run): there a missing browser is a failure, never a skip
+        pytest.fail(f"CI is set but {NO_BROWSER}")
     if found is None:
         pytest.skip(NO_BROWSER)
     return found
