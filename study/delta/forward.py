@@ -1,7 +1,7 @@
 """Reference forward dynamics of the Delta in closed form: the mass matrix M(theta), the bias h(theta, omega),
 and an accurate integrator of alpha = M^-1 (tau - h).
 
-The reference torques (``study.dynamics.reference_torques``, virtual power in the three arm angles) split
+The reference torques (``study.delta.dynamics.reference_torques``, virtual power in the three arm angles) split
 as tau = M(theta) alpha + h(theta, omega): the ``inertia`` part is linear in alpha, the ``gravity`` and
 ``velocity`` parts do not depend on it. Here M and h are written directly in joint space, in the
 Jacobian-transpose form of the same bodies (``_Model``, ``_terms``): every body's velocity is linear in
@@ -13,7 +13,7 @@ integration against a power balance.
 
 The state is the arm angles theta and rates omega (minimal coordinates). The platform P follows from the
 forward kinematics of theta (the lower assembly of the three spheres, as
-``loop_closure.forward_kinematics``); the loop closure holds exactly at every state (its gap is
+``kinematics.forward_kinematics``); the loop closure holds exactly at every state (its gap is
 roundoff), so there is no constraint drift to correct. A state that leaves the workspace (no assembly, or
 an arm and its forearm aligned: the elbow-out branch's boundary) or where M is not positive definite stops
 the integration with one line (``UnreachableError``), no result.
@@ -43,11 +43,11 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from numba import njit
 
-from study.dynamics import arm_accelerations, reference_torques, require_inertia
+from study.delta.dynamics import arm_accelerations, reference_torques, require_inertia
 from study.errors import ParameterError, UnreachableError
-from study.loop_closure import SINGULAR_TOLERANCE, arm_rates, inverse_kinematics
-from study.params import E_Z, Robot
-from study.trajectory import TRAPEZOID_ACCEL_FRACTION, Trajectory, direction, motion_law
+from study.delta.kinematics import SINGULAR_TOLERANCE, arm_rates, inverse_kinematics
+from study.delta.robot import E_Z, Robot
+from study.delta.trajectory import TRAPEZOID_ACCEL_FRACTION, Trajectory, direction, motion_law
 
 #: Integrators of ``forward``.
 METHODS = ("rk4", "DOP853")
@@ -113,8 +113,9 @@ class ForwardResult:
     message : str
     n_evaluations : int
         Evaluations of M and h (both runs of the estimate included).
-    error_theta, error_omega : ndarray, shape (n, 3)
-        Estimated integration error of theta (rad) and omega (rad/s) per sample; NaN without an estimate.
+    error_theta, error_omega, error_alpha : ndarray, shape (n, 3)
+        Estimated integration error of theta (rad), omega (rad/s) and alpha (rad/s^2, from the two runs'
+        states) per sample; NaN without an estimate.
     energy_error : ndarray, shape (n,)
         E(t) - E(0) - W(t) (J): the energy balance of the run (module docstring).
     energy, work : ndarray, shape (n,)
@@ -133,6 +134,7 @@ class ForwardResult:
     n_evaluations: int
     error_theta: np.ndarray
     error_omega: np.ndarray
+    error_alpha: np.ndarray
     energy_error: np.ndarray
     energy: np.ndarray
     work: np.ndarray
@@ -189,7 +191,7 @@ class _Model:
 
 def _forward_kinematics(model, theta: np.ndarray) -> np.ndarray:
     """P (n, 3) for theta (n, 3) (``model``: a ``_Model`` or a ``Robot``): the lower intersection of the spheres |P - k_i| = Lf about
-    k_i = b_i - r cos(delta) e_r,i (``loop_closure.forward_kinematics``, vectorised over the states).
+    k_i = b_i - r cos(delta) e_r,i (``kinematics.forward_kinematics``, vectorised over the states).
     NaN where there is no assembly."""
     c, s = np.cos(theta)[..., None], np.sin(theta)[..., None]
     k = model.a + model.L * (c * model.e_r - s * E_Z) - model.r_eff * model.e_r  # (n, 3, 3)
@@ -236,7 +238,7 @@ def _terms(model: _Model, theta: np.ndarray, omega: np.ndarray | None):
     if bad.any():
         k, i = np.argwhere(bad)[0]
         why = "has no assembly" if not np.isfinite(P[k]).all() else \
-            f"puts chain {i + 1} at its aligned arm-forearm pose"
+            f"puts chain {i + 1} at or past its aligned arm-forearm pose (the elbow-out branch's boundary)"
         raise UnreachableError(f"arm angles ({', '.join(f'{x:.4f}' for x in np.degrees(theta[k]))}) deg leave "
                                f"the workspace: the state {why}")
     try:
@@ -335,7 +337,7 @@ def kinetic_energy(M: np.ndarray, omega: np.ndarray) -> np.ndarray:
 #: Status codes of the compiled kernels (0: fine).
 _NO_ASSEMBLY, _ALIGNED, _COPLANAR, _NOT_DEFINITE, _NON_FINITE = 1, 2, 3, 4, 5
 _WHY = {_NO_ASSEMBLY: "the state has no assembly (the arms cannot close the loops)",
-        _ALIGNED: "a chain reaches its aligned arm-forearm pose (the workspace boundary)",
+        _ALIGNED: "a chain reaches its aligned arm-forearm pose (the elbow-out branch's boundary)",
         _COPLANAR: "the forearms are coplanar (a direct singularity)",
         _NOT_DEFINITE: "the mass matrix is not positive definite",
         _NON_FINITE: "non-finite accelerations"}
@@ -660,23 +662,27 @@ def forward(robot: Robot, tau_of_t: Callable[[np.ndarray], np.ndarray], t_span: 
         divisor = 1.0  # the looser run's difference as it is: an over-estimate
         solver = {}
     y = y[is_output]
-    if y_coarse is not None:
-        error = np.abs(y - y_coarse[is_output]) / divisor
-        error_theta, error_omega = error[:, :3], error[:, 3:6]
-    else:
-        error_theta = error_omega = np.full((len(t_out), 3), np.nan)
     theta, omega, work = y[:, :3], y[:, 3:6], y[:, 6]
     tau = np.asarray(tau_of_t(t_out), dtype=float).reshape(len(t_out), 3)
-    alpha, P = np.empty_like(theta), np.empty_like(theta)
-    kinetic = np.empty(len(t_out))
-    for k, t in enumerate(t_out):
-        alpha[k], M, P[k] = f.accelerations(t, theta[k], omega[k], tau[k])
-        kinetic[k] = kinetic_energy(M, omega[k])
-    energy = kinetic + potential_energy(robot, theta, P, rods)
+    alpha, M, P = _outputs(f.model, theta, omega, tau)
+    if y_coarse is not None:
+        y_coarse = y_coarse[is_output]
+        error = np.abs(y - y_coarse) / divisor
+        error_theta, error_omega = error[:, :3], error[:, 3:6]
+        error_alpha = np.abs(alpha - _outputs(f.model, y_coarse[:, :3], y_coarse[:, 3:6], tau)[0]) / divisor
+    else:
+        error_theta = error_omega = error_alpha = np.full((len(t_out), 3), np.nan)
+    energy = kinetic_energy(M, omega) + potential_energy(robot, theta, P, rods)
     return ForwardResult(t=t_out, theta=theta, omega=omega, alpha=alpha, P=P, tau=tau, success=True,
                          message="", n_evaluations=f.count, error_theta=error_theta, error_omega=error_omega,
-                         energy_error=energy - energy[0] - work, energy=energy, work=work,
-                         options={**asdict(options), **solver})
+                         error_alpha=error_alpha, energy_error=energy - energy[0] - work, energy=energy,
+                         work=work, options={**asdict(options), **solver})
+
+
+def _outputs(model: _Model, theta: np.ndarray, omega: np.ndarray, tau: np.ndarray):
+    """alpha = M^-1 (tau - h), M and P at states (n, 3), vectorised."""
+    M, h, P = _terms(model, theta, omega)
+    return np.linalg.solve(M, (tau - h)[..., None])[..., 0], M, P
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -691,7 +697,7 @@ def path_motion(trajectory: Trajectory):
     """The motion law of a generated path, evaluable at any time, and its breaks.
 
     Rebuilt from the trajectory's label (its kind and parameters) with the same laws as
-    ``study.trajectory`` (``motion_law``, ``direction``); the tests check that it reproduces the sampled
+    ``study.delta.trajectory`` (``motion_law``, ``direction``); the tests check that it reproduces the sampled
     path. A ``csv`` path (a spline through the user's samples) is refused: its law is not in the label.
 
     Returns
@@ -769,3 +775,44 @@ class PathTorque:
         P, V, A = self.motion(np.atleast_1d(np.asarray(t, dtype=float)))
         theta, omega, alpha = reference_motion(self.robot, P, V, A)
         return reference_torques(self.robot, P, V, A, theta, omega, alpha, rods=self.rods).tau
+
+
+def start_state(robot: Robot, trajectory: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """theta0, omega0 (3,) of a path's first sample, in closed form (the forward runs' initial state)."""
+    theta, omega, _ = reference_motion(robot, trajectory.position[:1], trajectory.velocity[:1],
+                                       trajectory.acceleration[:1])
+    return theta[0], omega[0]
+
+
+def forward_along(robot: Robot, trajectory: Trajectory, options: ForwardOptions | None = None,
+                  rods: bool = True) -> ForwardResult:
+    """The reference forward dynamics driven by the reference torques along a path (``PathTorque``: the
+    law evaluated at every stage time, no interpolation), from the path's start at its initial rates,
+    output at the path's samples."""
+    torque = PathTorque(robot, trajectory, rods=rods)
+    theta0, omega0 = start_state(robot, trajectory)
+    t = trajectory.t
+    return forward(robot, torque, (t[0], t[-1]), theta0, omega0, options, t_eval=t, breaks=torque.breaks,
+                   rods=rods)
+
+
+def estimate_status(error_theta: np.ndarray, error_omega: np.ndarray, error_alpha: np.ndarray,
+                    omega: np.ndarray, alpha: np.ndarray, accuracy, what: str) -> tuple[str, str]:
+    """Status and one-line message of a forward run from its own error estimate against the stated
+    ``accuracy`` (``Accuracy``: abs_theta, rel_omega, rel_alpha; the peaks are the run's own)."""
+    checks = []
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if accuracy.abs_theta is not None:
+            checks.append(("theta", float(np.max(error_theta)), accuracy.abs_theta, "rad"))
+        if accuracy.rel_omega is not None:
+            checks.append(("omega", float(np.max(np.max(error_omega, axis=0) / np.max(np.abs(omega), axis=0))),
+                           accuracy.rel_omega, "of peak"))
+        if accuracy.rel_alpha is not None:
+            checks.append(("alpha", float(np.max(np.max(error_alpha, axis=0) / np.max(np.abs(alpha), axis=0))),
+                           accuracy.rel_alpha, "of peak"))
+    for name, value, bound, unit in checks:
+        if not np.isfinite(value):
+            return "non-finite", f"{what}: the error estimate of {name} is not finite"
+        if value > bound:
+            return "inaccurate", f"{what}: estimated {name} error {value:.2g} {unit} > the stated {bound:g}"
+    return "ok", ""

@@ -1,6 +1,14 @@
 """The reference pipeline ``loop-closure``: the closed form of ``study.delta.kinematics`` (theta, omega,
 alpha at every sample) and the reference torques of ``study.delta.dynamics`` (virtual power on those
-kinematics), behind the one pipeline face."""
+kinematics), behind the one pipeline face.
+
+Variant ``mode``: ``inverse`` (default) is the above; ``forward`` is the reference forward dynamics
+(``study.delta.forward``): M(theta) alpha + h(theta, omega) = tau integrated by RK4 under the reference
+torques along the path (its law evaluated at every stage time), from the path's start at its initial
+rates. It returns theta, omega, alpha and the platform (forward kinematics) at the samples, to be compared
+with the path's motion; tau is its input (kept in ``extra["tau_input"]``), not a result. Its status is
+the step-halving estimate against its stated accuracy (``inaccurate`` above it).
+"""
 
 from __future__ import annotations
 
@@ -13,11 +21,21 @@ from study.delta.kinematics import arm_accelerations, arm_rates, forearm_vectors
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import Accuracy, PipelineSpec, absolute
+from study.pipelines.spec import MODES, Accuracy, PipelineSpec, absolute, mode_quantities
+
+VARIANTS: dict[str, tuple[str, ...]] = {"mode": MODES}
+#: What ``ok`` promises in forward mode: the integration error of RK4 at its default step (measured by its
+#: own step halving: 2.9e-11 rad, 5.5e-11 of the peak rate, 1e-11 of the peak acceleration on the D3S-800's
+#: 0.5 s cycle; 1.6e-14 rad on a 0.3 s cycloidal line).
+FORWARD_ACCURACY = Accuracy(abs_theta=1e-10, rel_omega=1e-9, rel_alpha=1e-8)
 
 
 def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> PipelineResult:
-    """Pipeline ``loop-closure``: theta, omega and alpha in closed form at every sample (no options)."""
+    """Pipeline ``loop-closure``: theta, omega and alpha in closed form at every sample (no options), or
+    (``mode=forward``) the reference forward dynamics under the reference torques (options: a
+    ``study.delta.forward.ForwardOptions``)."""
+    if variant.get("mode") == "forward":
+        return run_forward(robot, trajectory, variant, options)
     start = time.perf_counter()
     P, v, a = trajectory.position, trajectory.velocity, trajectory.acceleration
     # Continuous in time: a chain whose arm passes theta = pi (pointing inward, far off axis) would jump
@@ -39,6 +57,27 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> Pi
                           alpha=alpha, tau=tau, solve_seconds=elapsed, extra=extra)
 
 
+def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> PipelineResult:
+    """``loop-closure:mode=forward``: the reference forward dynamics driven by the reference torques."""
+    from study.delta.forward import ForwardOptions, estimate_status, forward_along
+
+    start = time.perf_counter()
+    options = options if options is not None else ForwardOptions()
+    run = forward_along(robot, trajectory, options)
+    elapsed = time.perf_counter() - start
+    # The loop-closure gap of the integrated states (the platform by forward kinematics): roundoff.
+    residual = np.max(np.abs(np.linalg.norm(forearm_vectors(robot, run.P, run.theta), axis=-1) - robot.Lf),
+                      axis=-1)
+    status, message = estimate_status(run.error_theta, run.error_omega, run.error_alpha, run.omega, run.alpha,
+                                      FORWARD_ACCURACY, f"RK4 step halving (step {run.options.get('max_step', options.step):.3g} s)"
+                                      if options.method == "rk4" else f"{options.method} at rtol {options.rtol:g}")
+    extra = {"tau_input": run.tau, "error_theta": run.error_theta, "error_omega": run.error_omega,
+             "error_alpha": run.error_alpha, "energy_error": run.energy_error}
+    return PipelineResult("loop-closure", dict(variant), trajectory.t, run.theta, run.omega, run.P, residual,
+                          alpha=run.alpha, tau=None, status=status, message=message, solve_seconds=elapsed,
+                          options={**run.options, "n_evaluations": run.n_evaluations}, extra=extra)
+
+
 def describe(robot: Robot, variant: dict) -> dict:
     """Counts of the minimal-coordinate model: three loop-closure equations in three arm angles."""
     return {"pipeline": "loop-closure", "bodies": None, "coordinates": 3,
@@ -47,12 +86,18 @@ def describe(robot: Robot, variant: dict) -> dict:
 
 
 SPEC = PipelineSpec(
-    name="loop-closure", run=run, describe=describe, variants={}, label="loop closure", colour="black",
+    name="loop-closure", run=run, describe=describe, variants=VARIANTS, label="loop closure", colour="black",
     summary="closed-form inverse kinematics and velocity Jacobian (the reference)", reference=True,
-    quantities=("theta", "omega", "alpha", "tau"), sources=("study/pipelines/loop_closure.py", "study/delta/kinematics.py", "study/delta/dynamics.py"),
-    # closed forms evaluated in floating point: roundoff only
-    accuracy=Accuracy(abs_theta=1e-12, abs_omega=1e-11, abs_alpha=1e-9, abs_tau=1e-9),
-    # it agrees with itself exactly; the tolerances only absorb roundoff of another BLAS or CPU (alpha of
-    # order 10-100 rad/s^2 and tau of order 10 N m carry a few 1e-14 relative)
-    tolerances=lambda variant: absolute(theta=1e-12, omega=1e-11, alpha=1e-10, tau=1e-10, residual=1e-12),
+    quantities=("theta", "omega", "alpha", "tau"), variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")),
+    sources=("study/pipelines/loop_closure.py", "study/delta/kinematics.py", "study/delta/dynamics.py",
+             "study/delta/forward.py"),
+    # inverse: closed forms evaluated in floating point, roundoff only; forward: FORWARD_ACCURACY
+    accuracy=lambda variant: (FORWARD_ACCURACY if variant.get("mode") == "forward" else
+                              Accuracy(abs_theta=1e-12, abs_omega=1e-11, abs_alpha=1e-9, abs_tau=1e-9)),
+    # inverse: it agrees with itself exactly; the tolerances only absorb roundoff of another BLAS or CPU
+    # (alpha of order 10-100 rad/s^2 and tau of order 10 N m carry a few 1e-14 relative). forward: a fixed
+    # sequence of RK4 steps, deterministic but ~1e4 steps of roundoff (errors of ~1e-11 rad themselves)
+    tolerances=lambda variant: (absolute(theta=1e-12, omega=1e-10, alpha=1e-8, tau=1e-10, residual=1e-12)
+                                if variant.get("mode") == "forward" else
+                                absolute(theta=1e-12, omega=1e-11, alpha=1e-10, tau=1e-10, residual=1e-12)),
 )

@@ -19,6 +19,18 @@ from study.errors import VariantError
 #: Per-sample quantities a pipeline may compute, with their units (SI).
 QUANTITIES = {"theta": "rad", "omega": "rad/s", "alpha": "rad/s^2", "tau": "N m"}
 
+#: The variant ``mode``, one word for every pipeline that offers it (the default first): ``inverse`` is
+#: driven by the path's motion and returns theta, omega, alpha (and tau); ``forward`` is driven by the
+#: reference torques along the path and returns theta, omega, alpha (and the platform): tau is its input,
+#: never one of its results (``mode_quantities``).
+MODES = ("inverse", "forward")
+
+
+def mode_quantities(inverse: tuple[str, ...]) -> Callable[[Mapping[str, str]], tuple[str, ...]]:
+    """``variant_quantities`` of a pipeline with the ``mode`` variant: ``inverse`` as given, ``forward``
+    without tau."""
+    return lambda variant: tuple(q for q in inverse if q != "tau" or variant.get("mode") != "forward")
+
 #: The metrics of each quantity, compared by the regression (peaks are the reference's, not compared).
 QUANTITY_METRICS = {
     "theta": ("max_abs_theta_error",),
@@ -108,7 +120,12 @@ class PipelineSpec:
     summary : str
         One line: what the pipeline is.
     quantities : tuple of str
-        Which of ``QUANTITIES`` it computes.
+        Which of ``QUANTITIES`` it computes in some variant (every consumer that iterates the metrics
+        takes this union: a quantity a variant does not compute is NaN there, and skipped).
+    variant_quantities : callable, optional
+        ``variant_quantities(resolved_variant) -> tuple`` of the quantities that variant computes (a subset
+        of ``quantities``; e.g. ``mode_quantities``); None: every variant computes ``quantities``. Read it
+        through ``quantities_for``.
     packages : tuple of str
         Distribution names of the engines its results depend on (provenance, cache keys).
     sources : tuple of str
@@ -137,6 +154,7 @@ class PipelineSpec:
     colour: str = "grey"
     summary: str = ""
     quantities: tuple[str, ...] = ("theta", "omega")
+    variant_quantities: Callable[[Mapping[str, str]], tuple[str, ...]] | None = None
     packages: tuple[str, ...] = ()
     sources: tuple[str, ...] = ()
     accuracy: Accuracy | Callable[[Mapping[str, str]], Accuracy | None] | None = None
@@ -151,6 +169,13 @@ class PipelineSpec:
         missing = set(compared_metrics(self.quantities)) - set(self.tolerances(self.defaults()))
         if missing:  # a forgotten tolerance must not fall back on a default silently
             raise ValueError(f"pipeline {self.name!r}: no regression tolerance for {sorted(missing)}")
+
+    def quantities_for(self, variant: Mapping[str, str]) -> tuple[str, ...]:
+        """The quantities the resolved ``variant`` computes (its results; an input such as the torques of
+        a forward run is not one)."""
+        if self.variant_quantities is None:
+            return self.quantities
+        return tuple(q for q in self.quantities if q in self.variant_quantities(variant))
 
     def defaults(self) -> dict[str, str]:
         return {key: values[0] for key, values in self.variants.items()}

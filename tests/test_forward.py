@@ -1,0 +1,249 @@
+"""The reference forward dynamics (study.delta.forward): M and h against the reference torques and the kinetic
+energy, the compiled kernel against the vectorised form, the motion laws it evaluates at any time, and the
+integration under the reference torques, a power balance and a free swing."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from study.delta import dynamics
+from study.delta import forward as fw
+from study.delta import kinematics as lc
+from study.delta.robot import E_Z, Inertia, with_payload
+from study.delta.trajectory import line, pick_and_place_cycle, straight_line
+from study.errors import ParameterError, UnreachableError
+from study.pipelines import get_spec, run_pipeline
+from study.experiments.metrics import chain_metrics
+
+
+def random_mass_model(rng, robot):
+    """Masses drawn at random, so that every body's term is exercised with its own weight."""
+    m_arm, com = rng.uniform(0.2, 2.0), rng.uniform(0.02, 0.3)
+    return dataclasses.replace(robot, inertia=Inertia(
+        gravity=rng.uniform(5.0, 12.0), arm_mass=m_arm, arm_com=com,
+        arm_inertia=m_arm * com**2 + rng.uniform(0.0, 0.05), forearm_mass=rng.uniform(0.05, 0.5),
+        rod_mass=rng.uniform(0.0, 0.1), platform_mass=rng.uniform(0.1, 3.0)))
+
+
+def seeded_states(robot, n, seed):
+    """Arm angles inside the workspace (from reachable platform points) and random rates and accelerations."""
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(math.radians(-20), math.radians(45), (n, 3))
+    return theta, rng.uniform(-6.0, 6.0, (n, 3)), rng.uniform(-150.0, 150.0, (n, 3)), rng
+
+
+@pytest.mark.parametrize("rods", [True, False])
+def test_M_alpha_plus_h_is_the_reference_torque(robot, rods):
+    theta, omega, alpha, rng = seeded_states(robot, 40, seed=3 + rods)
+    for robot_m in (robot, random_mass_model(rng, robot), with_payload(robot, 1.5)):
+        P = fw.platform_positions(robot_m, theta)
+        G = dynamics.platform_jacobian(robot_m, P, theta)
+        V = np.einsum("nxk,nk->nx", G, omega)
+        # the platform acceleration of (theta, omega, alpha) from the loop closure: J_P A = J_theta alpha + w
+        w, d, db, _ = dynamics._velocity_product(robot_m, P, V, theta, omega)
+        J_theta = np.einsum("nij,nij->ni", d, db)
+        A = np.linalg.solve(d, (J_theta * alpha + w)[..., None])[..., 0]
+        reference = dynamics.reference_torques(robot_m, P, V, A, theta, omega, alpha, rods=rods)
+        assert reference.closure.max() < 1e-9  # the inputs are one consistent motion
+        M = fw.mass_matrix(robot_m, theta, rods=rods)
+        h = fw.bias(robot_m, theta, omega, rods=rods)
+        tau = np.einsum("nij,nj->ni", M, alpha) + h
+        # two evaluations of one model in floating point: roundoff of torques of order 10-100 N m
+        scale = np.abs(reference.tau).max()
+        assert np.abs(tau - reference.tau).max() <= 1e-13 * scale
+        assert np.abs(h - reference.gravity - reference.velocity).max() <= 1e-13 * scale
+        assert np.abs(M - M.transpose(0, 2, 1)).max() <= 1e-15 * np.abs(M).max()
+        assert np.linalg.eigvalsh(M).min() > 0.0
+
+
+def kinetic_energy_from_positions(robot, theta, omega, h=1e-6):
+    """T (J) from the bodies' velocities by central differences of their positions along theta + omega t
+    (platform by forward kinematics; no Jacobian, no M): arms I omega^2 / 2, each forearm a uniform slender
+    rod m/6 (v_b^2 + v_b.v_c + v_c^2), each rod the same between its two attachment points, the platform
+    m V^2 / 2."""
+    I = robot.inertia
+
+    def points(th):
+        P = lc.forward_kinematics(robot, th)
+        b, c = robot.upper_joints(th), robot.lower_joints(P)
+        rods = [b + (d / robot.Lf) * (c - b) for d in (robot.d1, robot.d2)]
+        return P, b, c, rods
+
+    (P_p, b_p, c_p, r_p), (P_m, b_m, c_m, r_m) = points(theta + h * omega), points(theta - h * omega)
+    rate = lambda p, m: (p - m) / (2 * h)  # noqa: E731
+    sq = lambda x: np.sum(x * x, axis=-1)  # noqa: E731
+    slender = lambda m, v1, v2: m / 6 * (sq(v1) + np.sum(v1 * v2, axis=-1) + sq(v2))  # noqa: E731
+    v_b, v_c = rate(b_p, b_m), rate(c_p, c_m)
+    T = 0.5 * I.arm_inertia * omega @ omega + slender(I.forearm_mass, v_b, v_c).sum()
+    T += 0.5 * I.platform_mass * sq(rate(P_p, P_m))
+    for p, m in zip(r_p, r_m, strict=True):
+        v = rate(p, m)
+        T += slender(I.rod_mass, v[:, 0], v[:, 1]).sum()
+    return T
+
+
+def test_mass_matrix_is_the_kinetic_energy(robot):
+    theta, omega, _, rng = seeded_states(robot, 12, seed=5)
+    robot_m = random_mass_model(rng, robot)
+    M = fw.mass_matrix(robot_m, theta)
+    for th, om, M_k in zip(theta, omega, M, strict=True):
+        T = kinetic_energy_from_positions(robot_m, th, om)
+        # central differences at 1e-6: truncation ~ h^2 |x'''| ~ 1e-12 relative, roundoff eps / h ~ 1e-10
+        assert fw.kinetic_energy(M_k, om) == pytest.approx(T, rel=1e-8)
+
+
+def test_compiled_kernel_is_the_vectorised_form(robot):
+    theta, omega, _, rng = seeded_states(robot, 20, seed=9)
+    for rods in (True, False):
+        model = fw._Model.of(random_mass_model(rng, robot), rods)
+        M, h, P = fw._terms(model, theta, omega)
+        params = fw._kernel_parameters(model)
+        for k in range(len(theta)):
+            M_k, h_k, P_k = np.empty((3, 3)), np.empty(3), np.empty(3)
+            assert fw._state_kernel(*params, theta[k], omega[k], M_k, h_k, P_k) == 0
+            # the same formulas in another order of operations: roundoff
+            assert np.abs(M_k - M[k]).max() <= 1e-14 * np.abs(M[k]).max()
+            assert np.abs(h_k - h[k]).max() <= 1e-13 * np.abs(h[k]).max()
+            assert np.abs(P_k - P[k]).max() <= 1e-15
+
+
+def test_platform_positions_are_the_forward_kinematics(robot):
+    theta, _, _, _ = seeded_states(robot, 10, seed=1)
+    expected = np.array([lc.forward_kinematics(robot, th) for th in theta])
+    assert np.abs(fw.platform_positions(robot, theta) - expected).max() <= 1e-15
+    assert np.abs(lc.inverse_kinematics(robot, expected) - theta).max() <= 1e-13  # the elbow-out branch
+
+
+def test_states_outside_the_workspace_are_one_line(robot):
+    # chain 1 on the other (elbow-in) root of its loop closure at home: the same platform, past the
+    # boundary of the elbow-out branch
+    A, B, C = (x[0] for x in lc._loop_coefficients(robot, robot.home))
+    theta_in = 2.0 * math.atan((-B + math.sqrt(A * A + B * B - C * C)) / (C - A))
+    theta = np.array([[theta_in, 0.0, 0.0]])
+    assert np.abs(fw.platform_positions(robot, theta)[0] - robot.home).max() < 1e-12
+    for call in (lambda: fw.mass_matrix(robot, theta), lambda: fw.bias(robot, theta, np.zeros(3))):
+        with pytest.raises(UnreachableError) as error:
+            call()
+        assert "\n" not in str(error.value) and "chain 1" in str(error.value)
+
+
+# ---- the motion law at any time ----
+@pytest.mark.parametrize("make", [
+    lambda r: line(r, law="cycloidal", plan=0.4, elevation=0.3, distance=0.2, duration=0.3),
+    lambda r: line(r, law="trapezoid", plan=2.0, elevation=-0.3, distance=0.15, duration=0.25, accel_fraction=0.25),
+    lambda r: line(r, law="poly345", plan=4.0, elevation=1.0, distance=0.1, duration=0.2, dt=5e-4),
+    lambda r: straight_line(r),
+    lambda r: pick_and_place_cycle(r, duration=0.5),
+    lambda r: pick_and_place_cycle(r, law="trapezoid", plan=1.0, duration=0.6),
+])
+def test_path_motion_reproduces_the_sampled_path(robot, make):
+    trajectory = make(robot)
+    motion, breaks = fw.path_motion(trajectory)
+    P, V, A = motion(trajectory.t)
+    # the same formulas evaluated at the same times: equal to the last bit
+    assert np.array_equal(P, trajectory.position) and np.array_equal(V, trajectory.velocity)
+    assert np.array_equal(A, trajectory.acceleration)
+    assert all(trajectory.t[0] < b < trajectory.t[-1] for b in breaks)
+
+
+def test_a_csv_path_is_refused_in_forward_mode(robot, tmp_path):
+    trajectory = line(robot, law="cycloidal", distance=0.1, duration=0.2)
+    trajectory = dataclasses.replace(trajectory, label={"kind": "csv"})
+    with pytest.raises(ParameterError, match="any time"):
+        fw.path_motion(trajectory)
+
+
+# ---- the integration ----
+CYCLOIDAL_LINE = dict(law="cycloidal", plan=math.radians(117), elevation=math.radians(20), distance=0.2,
+                      duration=0.25)
+
+
+@pytest.mark.parametrize("make", [lambda r: line(r, **CYCLOIDAL_LINE), lambda r: pick_and_place_cycle(r, duration=0.5)],
+                         ids=["cycloidal line 0.25 s", "cycle 0.5 s"])
+def test_forward_under_reference_torques_reproduces_the_motion(robot, make):
+    trajectory = make(robot)
+    reference = run_pipeline("loop-closure", robot, trajectory)
+    result = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"})
+    assert result.status == "ok", result.message
+    assert result.tau is None and "tau_input" in result.extra  # the torques are its input, not a result
+    metrics = chain_metrics(result, reference)
+    accuracy = get_spec("loop-closure").stated_accuracy({"mode": "forward"})
+    # the table's figures: 1e-10 rad, 1e-9 of the peak rate (alpha 1e-8 of its peak)
+    assert metrics.max_abs_theta_error.max() <= accuracy.abs_theta
+    assert metrics.rel_max_omega_error.max() <= accuracy.rel_omega
+    assert metrics.rel_max_alpha_error.max() <= accuracy.rel_alpha
+    assert metrics.max_platform_error.max() <= 1e-10 and metrics.max_residual.max() <= 1e-14
+    assert metrics.max_abs_tau_error.isna().all()
+    # the status rests on the step-halving estimate: it must not under-state the true error (Richardson
+    # is asymptotically exact; a factor 2 of room, and a roundoff floor of 1e-13 rad)
+    error = np.abs(result.theta - reference.theta).max()
+    assert error <= 2.0 * result.extra["error_theta"].max() + 1e-13
+
+
+def test_a_coarse_step_is_not_ok(robot):
+    trajectory = pick_and_place_cycle(robot, duration=0.5)
+    result = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"}, fw.ForwardOptions(step=1e-3))
+    # measured: step halving estimates 7e-9 rad at 5e-4 s (an even number of steps per 1 ms sample)
+    assert result.status == "inaccurate" and "theta" in result.message and "\n" not in result.message
+    reference = run_pipeline("loop-closure", robot, trajectory)
+    assert np.abs(result.theta - reference.theta).max() > get_spec("loop-closure").stated_accuracy(
+        {"mode": "forward"}).abs_theta  # and it really is outside the stated accuracy
+
+
+def test_rk4_converges_at_fourth_order(robot):
+    trajectory = pick_and_place_cycle(robot, duration=0.5)
+    reference = run_pipeline("loop-closure", robot, trajectory)
+    errors = [np.abs(fw.forward_along(robot, trajectory, fw.ForwardOptions(step=h, estimate=False)).theta
+                     - reference.theta).max() for h in (5e-4, 2.5e-4)]
+    # halving the step divides a global h^4 error by 16 (measured 7.3e-9 -> 4.6e-10)
+    assert 12.0 < errors[0] / errors[1] < 20.0
+
+
+def test_power_balance_along_a_forward_run(robot):
+    trajectory = line(robot, **CYCLOIDAL_LINE)
+    run = fw.forward_along(robot, trajectory)
+    # E = T + U of the integrated states against the actuators' work W = int tau . omega dt (integrated with
+    # the state): no reference motion involved; the balance holds to the integration error (~1e-14 J here)
+    swing = np.ptp(run.energy) + np.ptp(run.work)
+    assert swing > 1.0  # J: the check is not vacuous
+    assert np.abs(run.energy_error).max() <= 1e-10 * swing
+    # and the power tau . omega is dE/dt at the samples (central differences of E over 2 ms, error
+    # ~ dt^2 E''' / 6; compared where the motion is smooth)
+    power = np.sum(run.tau * run.omega, axis=1)
+    dE = (run.energy[2:] - run.energy[:-2]) / (run.t[2:] - run.t[:-2])
+    assert np.abs(dE - power[1:-1]).max() <= 1e-3 * np.abs(power).max()
+
+
+def test_free_swing_keeps_its_energy(robot):
+    theta0 = np.radians([10.0, 25.0, 40.0])  # at rest, inside the workspace; no torque: gravity swings it
+    zero = lambda t: np.zeros((len(np.atleast_1d(t)), 3))  # noqa: E731
+    t = np.linspace(0.0, 0.1, 101)
+    for options in (fw.ForwardOptions(), fw.ForwardOptions(method="DOP853", rtol=1e-11, atol=1e-12)):
+        run = fw.forward(robot, zero, (0.0, 0.1), theta0, np.zeros(3), options, t_eval=t)
+        assert np.abs(run.omega[-1]).max() > 1.0  # rad/s: it does swing
+        # a conservative system: E stays constant to the integrator's error; measured drift below 1e-12 J
+        # for ~1 J of kinetic energy exchanged
+        assert np.abs(run.energy - run.energy[0]).max() <= 1e-9
+        assert np.all(run.work == 0.0)
+
+
+def test_leaving_the_workspace_stops_with_one_line(robot):
+    push = lambda t: np.full((len(np.atleast_1d(t)), 3), 150.0)  # noqa: E731 (N m: every arm driven down)
+    with pytest.raises(UnreachableError) as error:
+        fw.forward(robot, push, (0.0, 1.0), np.zeros(3), np.zeros(3), fw.ForwardOptions(estimate=False))
+    assert "\n" not in str(error.value) and "t = " in str(error.value)
+
+
+def test_non_finite_torques_are_refused(robot):
+    bad = lambda t: np.full((len(np.atleast_1d(t)), 3), np.nan)  # noqa: E731
+    with pytest.raises(ParameterError, match="not finite"):
+        fw.forward(robot, bad, (0.0, 0.01), np.zeros(3), np.zeros(3))
+
+
+def test_forward_mode_does_not_report_torques(robot):
+    spec = get_spec("loop-closure")
+    assert "tau" in spec.quantities_for(spec.resolve({})) and "tau" not in spec.quantities_for(
+        spec.resolve({"mode": "forward"}))
+    assert spec.resolve({}) == {"mode": "inverse"}
