@@ -25,6 +25,7 @@ BUILTIN = {
     "exudyn": "study.pipelines.exudyn.pipeline",
     "mujoco": "study.pipelines.mujoco.pipeline",
     "lumped-mass": "study.pipelines.lumped_mass",
+    "pinocchio": "study.pipelines.pinocchio.pipeline",
 }
 
 #: The reference every other pipeline is measured against.
