@@ -190,9 +190,9 @@ class _Model:
 
 
 def _forward_kinematics(model, theta: np.ndarray) -> np.ndarray:
-    """P (n, 3) for theta (n, 3) (``model``: a ``_Model`` or a ``Robot``): the lower intersection of the spheres |P - k_i| = Lf about
-    k_i = b_i - r cos(delta) e_r,i (``kinematics.forward_kinematics``, vectorised over the states).
-    NaN where there is no assembly."""
+    """P (n, 3) for theta (n, 3) (``model``: a ``_Model`` or a ``Robot``): the lower intersection of the
+    spheres |P - k_i| = Lf about k_i = b_i - r cos(delta) e_r,i (``kinematics.forward_kinematics``,
+    vectorised over the states). NaN where there is no assembly."""
     c, s = np.cos(theta)[..., None], np.sin(theta)[..., None]
     k = model.a + model.L * (c * model.e_r - s * E_Z) - model.r_eff * model.e_r  # (n, 3, 3)
     # |P - k_i|^2 = Lf^2, pairwise differences: 2 (k_j - k_0) . P = |k_j|^2 - |k_0|^2, j = 1, 2
@@ -665,6 +665,7 @@ def forward(robot: Robot, tau_of_t: Callable[[np.ndarray], np.ndarray], t_span: 
     theta, omega, work = y[:, :3], y[:, 3:6], y[:, 6]
     tau = np.asarray(tau_of_t(t_out), dtype=float).reshape(len(t_out), 3)
     alpha, M, P = _outputs(f.model, theta, omega, tau)
+    f.count += len(t_out) * (2 if y_coarse is not None else 1)  # the outputs' evaluations
     if y_coarse is not None:
         y_coarse = y_coarse[is_output]
         error = np.abs(y - y_coarse) / divisor

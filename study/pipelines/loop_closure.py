@@ -68,9 +68,10 @@ def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options=Non
     # The loop-closure gap of the integrated states (the platform by forward kinematics): roundoff.
     residual = np.max(np.abs(np.linalg.norm(forearm_vectors(robot, run.P, run.theta), axis=-1) - robot.Lf),
                       axis=-1)
+    what = (f"RK4 step halving (step {run.options.get('max_step', options.step):.3g} s)"
+            if options.method == "rk4" else f"{options.method} at rtol {options.rtol:g}")
     status, message = estimate_status(run.error_theta, run.error_omega, run.error_alpha, run.omega, run.alpha,
-                                      FORWARD_ACCURACY, f"RK4 step halving (step {run.options.get('max_step', options.step):.3g} s)"
-                                      if options.method == "rk4" else f"{options.method} at rtol {options.rtol:g}")
+                                      FORWARD_ACCURACY, what)
     extra = {"tau_input": run.tau, "error_theta": run.error_theta, "error_omega": run.error_omega,
              "error_alpha": run.error_alpha, "energy_error": run.energy_error}
     return PipelineResult("loop-closure", dict(variant), trajectory.t, run.theta, run.omega, run.P, residual,
@@ -88,7 +89,8 @@ def describe(robot: Robot, variant: dict) -> dict:
 SPEC = PipelineSpec(
     name="loop-closure", run=run, describe=describe, variants=VARIANTS, label="loop closure", colour="black",
     summary="closed-form inverse kinematics and velocity Jacobian (the reference)", reference=True,
-    quantities=("theta", "omega", "alpha", "tau"), variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")),
+    quantities=("theta", "omega", "alpha", "tau"),
+    variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")),
     sources=("study/pipelines/loop_closure.py", "study/delta/kinematics.py", "study/delta/dynamics.py",
              "study/delta/forward.py"),
     # inverse: closed forms evaluated in floating point, roundoff only; forward: FORWARD_ACCURACY

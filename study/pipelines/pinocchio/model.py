@@ -116,8 +116,8 @@ def build(robot: Robot, rods: bool = True) -> DeltaModel:
                                    tip, f"forearm{i + 1}{j}")
             model.appendBodyToJoint(joint, forearm_body, pin.SE3.Identity())
             forearms.append(joint)
-            ends.append(model.addFrame(pin.Frame(f"c{i + 1}{j}_forearm", joint, pin.SE3(np.eye(3), np.array([0.0, 0.0, -Lf])),
-                                                 pin.FrameType.OP_FRAME)))
+            lower_end = pin.SE3(np.eye(3), np.array([0.0, 0.0, -Lf]))
+            ends.append(model.addFrame(pin.Frame(f"c{i + 1}{j}_forearm", joint, lower_end, pin.FrameType.OP_FRAME)))
     platform = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "platform")
     m_p, r = inertia.platform_mass, robot.r
     model.appendBodyToJoint(platform, pin.Inertia(m_p, np.zeros(3), m_p * r**2 * np.diag([0.25, 0.25, 0.5])),
@@ -162,8 +162,8 @@ def gap_jacobian(delta: DeltaModel, data) -> np.ndarray:
     """d gaps / d v, shape (18, nv), world axes (``computeJointJacobians`` and frame placements done)."""
     pin = _pin()
     frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    rows = [pin.getFrameJacobian(delta.model, data, e, frame)[:3] - pin.getFrameJacobian(delta.model, data, p, frame)[:3]
-            for e, p in zip(delta.end_frames, delta.platform_frames, strict=True)]
+    point = lambda f: pin.getFrameJacobian(delta.model, data, f, frame)[:3]  # noqa: E731 (linear rows)
+    rows = [point(e) - point(p) for e, p in zip(delta.end_frames, delta.platform_frames, strict=True)]
     return np.vstack(rows)
 
 

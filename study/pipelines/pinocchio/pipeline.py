@@ -318,7 +318,8 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> Pi
     start = time.perf_counter()
     settings = asdict(options)
     if mode == "inverse":
-        theta, omega, alpha, tau, P, residual, cond, status, message, extra, info = _run_inverse(solver, robot, trajectory)
+        (theta, omega, alpha, tau, P, residual, cond, status, message, extra,
+         info) = _run_inverse(solver, robot, trajectory)
         settings.update(info)
     else:
         out, failure = _run_forward(solver, robot, trajectory, rods)
@@ -370,15 +371,12 @@ def describe(robot: Robot, variant: dict) -> dict:
                      + ("; rods as point masses at d1, d2" if rods else "; no rods"))}
 
 
-def _check(variant: dict) -> None:
-    """Every combination of mode and rods is defined."""
-
-
 SPEC = PipelineSpec(
     name="pinocchio", run=run, describe=describe, variants=VARIANTS, label="pinocchio", colour="tab:cyan",
     summary="the Delta as a Pinocchio tree with six 3D point constraints (inverse: Newton and the KKT "
             "inverse dynamics; forward: constraintDynamics and RK4)",
-    quantities=("theta", "omega", "alpha", "tau"), variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")),
+    quantities=("theta", "omega", "alpha", "tau"),
+    variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")),
     packages=("pin",), sources=("study/pipelines/pinocchio", "study/delta/forward.py", "study/delta/dynamics.py"),
     needs_inertia=True,
     accuracy=lambda variant: ACCURACY[variant.get("mode", "inverse")],
