@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import warnings
@@ -103,6 +104,18 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE")
     _add_path_args(run)
     run.add_argument("--out", required=True, help="output CSV (a provenance file FILE.json is written beside)")
+
+    simulate = sub.add_parser("simulate", help="forward dynamics of a pipeline (mode=forward) under given "
+                              "torques, from the path's start, at the path's samples; a tidy CSV")
+    simulate.add_argument("--pipeline", required=True)
+    simulate.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE")
+    simulate.add_argument("--torque", required=True, metavar="FILE|reference",
+                          help="'reference': the reference torques along the path's law; or a CSV with "
+                               "t,tau1,tau2,tau3 (s, N m) or the t,chain,tau columns of a run output")
+    simulate.add_argument("--step", type=float, default=None,
+                          help="longest RK4 step (s; default the pipeline's own)")
+    _add_path_args(simulate)
+    simulate.add_argument("--out", required=True, help="output CSV (a provenance file FILE.json is written beside)")
 
     describe = sub.add_parser("describe", help="the model's own counts of bodies, joints, constraints")
     describe.add_argument("--pipeline", required=True)
@@ -199,6 +212,57 @@ def cmd_run(args) -> int:
             "robot": robot.to_dict(), "options": result.options, "setup_seconds": result.setup_seconds,
             "us_per_sample": result.us_per_sample, "provenance": provenance()}
     # Both files or neither: the two are renamed into place only once both are written.
+    with atomic_paths(out_csv, out_json) as (csv_tmp, json_tmp):
+        dump_csv(result.to_frame(), csv_tmp)
+        dump_json(meta, json_tmp)
+    if result.status != "ok":
+        print(f"warning: {result.pipeline} [{result.variant_label}]: {result.status}: {result.message}",
+              file=sys.stderr)
+    return 0
+
+
+#: The options object of each pipeline with a forward mode (module, class), for ``simulate``.
+FORWARD_OPTIONS = {"loop-closure": ("study.delta.forward", "ForwardOptions"),
+                   "pinocchio": ("study.pipelines.pinocchio.pipeline", "PinocchioOptions")}
+
+
+def cmd_simulate(args) -> int:
+    """``run`` in mode=forward with the torques of ``--torque`` (the reference's or a file's)."""
+    import importlib
+    from dataclasses import replace
+
+    from study.delta.forward import read_torque_csv
+    from study.experiments.cases import path_fields
+    from study.io import atomic_paths, check_output, dump_csv, dump_json
+    from study.pipelines import get_spec, parse_variant_args, run_pipeline
+    from study.provenance import provenance
+
+    if not args.out.endswith(".csv"):
+        raise StudyError(f"--out must name a .csv file, got {args.out!r}")
+    out_csv, out_json = args.out, args.out[:-4] + ".json"
+    for target in (out_csv, out_json):
+        check_output(target)
+    spec = get_spec(args.pipeline)
+    if "forward" not in spec.variants.get("mode", ()) or args.pipeline not in FORWARD_OPTIONS:
+        with_forward = ", ".join(FORWARD_OPTIONS)
+        raise StudyError(f"pipeline {args.pipeline!r} has no forward mode (pipelines with one: {with_forward})")
+    variant = {**parse_variant_args(args.variant), "mode": "forward"}
+    module, name = FORWARD_OPTIONS[args.pipeline]
+    options = getattr(importlib.import_module(module), name)()
+    if args.step is not None:
+        if not (args.step > 0 and math.isfinite(args.step)):
+            raise StudyError(f"--step must be a positive number of seconds, got {args.step!r}")
+        options = replace(options, step=args.step)
+    if args.torque != "reference":
+        options = replace(options, torque=read_torque_csv(args.torque))
+    robot = _robot(args)
+    trajectory = _trajectory(args, robot)
+    result = run_pipeline(args.pipeline, robot, trajectory, variant, options)
+    meta = {"pipeline": result.pipeline, "variant": result.variant, "status": result.status,
+            "message": result.message, "torque": args.torque,
+            "path": {**path_fields(_path_spec(args)), "units": "deg for plan and elevation, else SI"},
+            "robot": robot.to_dict(), "options": result.options, "setup_seconds": result.setup_seconds,
+            "us_per_sample": result.us_per_sample, "provenance": provenance()}
     with atomic_paths(out_csv, out_json) as (csv_tmp, json_tmp):
         dump_csv(result.to_frame(), csv_tmp)
         dump_json(meta, json_tmp)
@@ -478,7 +542,7 @@ def cmd_report(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "describe": cmd_describe, "pipelines": cmd_pipelines, "robots": cmd_robots,
-            "maps": cmd_maps, "bench": cmd_bench,
+            "simulate": cmd_simulate, "maps": cmd_maps, "bench": cmd_bench,
             "table": cmd_table, "sweep": cmd_sweep, "paper": cmd_paper, "convergence": cmd_convergence,
             "report": cmd_report, "html": cmd_html, "stale": cmd_stale, "regress": cmd_regress, "baseline": cmd_baseline}
 

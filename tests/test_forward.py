@@ -3,9 +3,11 @@ energy, the compiled kernel against the vectorised form, the motion laws it eval
 integration under the reference torques, a power balance and a free swing."""
 
 import dataclasses
+import json
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from study.delta import dynamics
@@ -247,3 +249,76 @@ def test_forward_mode_does_not_report_torques(robot):
     assert "tau" in spec.quantities_for(spec.resolve({})) and "tau" not in spec.quantities_for(
         spec.resolve({"mode": "forward"}))
     assert spec.resolve({}) == {"mode": "inverse"}
+
+
+# ---- delta-study simulate ----
+SHORT_LINE = ["--law", "cycloidal", "--plan", "117", "--elevation", "20", "--distance", "0.1", "--duration", "0.1"]
+
+
+def test_simulate_under_reference_torques_is_the_forward_mode(tmp_path):
+    from study.cli import main
+
+    out = tmp_path / "sim.csv"
+    args = ["simulate", "--pipeline", "loop-closure", "--torque", "reference", *SHORT_LINE, "--out", str(out)]
+    assert main(args) == 0
+    frame = pd.read_csv(out)
+    assert frame.tau.isna().all() and set(frame.variant) == {"mode=forward"}
+    inverse = tmp_path / "inv.csv"
+    assert main(["run", "--pipeline", "loop-closure", *SHORT_LINE, "--out", str(inverse)]) == 0
+    # the table's figure for the reference forward dynamics
+    assert np.abs(frame.theta - pd.read_csv(inverse).theta).max() <= 1e-10
+    meta = json.loads((tmp_path / "sim.json").read_text())
+    assert meta["status"] == "ok" and meta["options"]["torque"] == "reference"
+
+
+def test_simulate_from_a_torque_file_two_engines_agree(tmp_path):
+    from study.cli import main
+
+    inverse = tmp_path / "inv.csv"
+    assert main(["run", "--pipeline", "loop-closure", *SHORT_LINE, "--out", str(inverse)]) == 0
+    # a run output's tau column, linear between its 1 ms samples: not the path's torque any more (the open
+    # loop drifts off the path), but the same input to both engines
+    runs = {}
+    for name in ("loop-closure", "pinocchio"):
+        out = tmp_path / f"{name}.csv"
+        assert main(["simulate", "--pipeline", name, "--torque", str(inverse), *SHORT_LINE, "--out", str(out)]) == 0
+        runs[name] = pd.read_csv(out)
+        assert json.loads((tmp_path / f"{name}.json").read_text())["status"] == "ok"
+    # two models of one mass model under one input: each within its stated 1e-10 / 1e-9 rad of the exact
+    # motion, so within 1.1e-9 of each other
+    assert np.abs(runs["loop-closure"].theta - runs["pinocchio"].theta).max() <= 1.1e-9
+    # the wide form t,tau1,tau2,tau3 of the same torques gives the same run
+    tidy = pd.read_csv(inverse)
+    wide = pd.DataFrame({"t": tidy.t[0::3].to_numpy(), **{f"tau{i}": tidy.tau[i - 1::3].to_numpy() for i in (1, 2, 3)}})
+    wide.to_csv(tmp_path / "wide.csv", index=False)
+    out = tmp_path / "wide_run.csv"
+    assert main(["simulate", "--pipeline", "loop-closure", "--torque", str(tmp_path / "wide.csv"), *SHORT_LINE,
+                 "--out", str(out)]) == 0
+    assert np.array_equal(pd.read_csv(out).theta, runs["loop-closure"].theta)
+
+
+@pytest.mark.parametrize("content, message", [
+    ("t,tau1,tau2,tau3\n0,1,2,3\n0.1,1,2\n", "line 3"),
+    ("t,tau1,tau2,tau3\n0,1,2,3\n0,1,2,3\n", "strictly increasing"),
+    ("t,x,y,z\n0,1,2,3\n0.1,1,2,3\n", "needs the columns"),
+    ("t,tau1,tau2,tau3\n0,1,2,nan\n0.1,1,2,3\n", "NaN"),
+    ("t,tau1,tau2,tau3\n0,1,2,3\n0.05,1,2,3\n", "no extrapolation"),  # shorter than the 0.1 s path
+])
+def test_a_bad_torque_file_is_one_line_and_no_file(tmp_path, capsys, content, message):
+    from study.cli import main
+
+    bad = tmp_path / "torque.csv"
+    bad.write_text(content)
+    out = tmp_path / "out.csv"
+    assert main(["simulate", "--pipeline", "loop-closure", "--torque", str(bad), *SHORT_LINE, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert not out.exists() and not (tmp_path / "out.json").exists()
+
+
+def test_simulate_refuses_a_pipeline_without_forward_mode(tmp_path, capsys):
+    from study.cli import main
+
+    out = tmp_path / "x.csv"
+    assert main(["simulate", "--pipeline", "lumped-mass", "--torque", "reference", "--out", str(out)]) == 2
+    assert "no forward mode" in capsys.readouterr().err

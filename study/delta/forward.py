@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from numba import njit
@@ -75,6 +75,9 @@ class ForwardOptions:
         Run the second integration of the error estimate (step halving, or the looser DOP853 run).
     estimate_factor : float
         DOP853: the looser run's tolerances are this many times the given ones.
+    torque : callable or None
+        The pipelines' forward mode (``forward_along``): tau(t) for arrays of times, with ``breaks`` and a
+        ``label`` (``TableTorque``, ``PathTorque``); None: the reference torques along the path.
     """
 
     method: str = "rk4"
@@ -83,6 +86,13 @@ class ForwardOptions:
     atol: float = 1e-12
     estimate: bool = True
     estimate_factor: float = 1e3
+    torque: object = None
+
+    def record(self) -> dict:
+        """The settings as plain values (the torque source by its label)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "torque"}
+        out["torque"] = torque_label(self.torque)
+        return out
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -677,7 +687,7 @@ def forward(robot: Robot, tau_of_t: Callable[[np.ndarray], np.ndarray], t_span: 
     return ForwardResult(t=t_out, theta=theta, omega=omega, alpha=alpha, P=P, tau=tau, success=True,
                          message="", n_evaluations=f.count, error_theta=error_theta, error_omega=error_omega,
                          error_alpha=error_alpha, energy_error=energy - energy[0] - work, energy=energy,
-                         work=work, options={**asdict(options), **solver})
+                         work=work, options={**options.record(), **solver})
 
 
 def _outputs(model: _Model, theta: np.ndarray, omega: np.ndarray, tau: np.ndarray):
@@ -761,12 +771,15 @@ def reference_motion(robot: Robot, P: np.ndarray, V: np.ndarray, A: np.ndarray):
 
 
 class PathTorque:
-    """tau(t): the reference torques of the mass model along a path's motion law, at any times.
+    """tau(t): the reference torques of the mass model along a path's motion law, at any times (the
+    ``--torque reference`` of ``delta-study simulate``).
 
     ``tau = reference_torques(P(t), V(t), A(t), theta, omega, alpha)`` with theta, omega, alpha in closed
     form from the law evaluated at t (``path_motion``): no interpolation between samples. ``breaks`` are
     the law's.
     """
+
+    label = "reference"
 
     def __init__(self, robot: Robot, trajectory: Trajectory, rods: bool = True):
         self.robot, self.rods = robot, rods
@@ -788,9 +801,10 @@ def start_state(robot: Robot, trajectory: Trajectory) -> tuple[np.ndarray, np.nd
 def forward_along(robot: Robot, trajectory: Trajectory, options: ForwardOptions | None = None,
                   rods: bool = True) -> ForwardResult:
     """The reference forward dynamics driven by the reference torques along a path (``PathTorque``: the
-    law evaluated at every stage time, no interpolation), from the path's start at its initial rates,
-    output at the path's samples."""
-    torque = PathTorque(robot, trajectory, rods=rods)
+    law evaluated at every stage time, no interpolation) or by ``options.torque``, from the path's start at
+    its initial rates, output at the path's samples."""
+    options = options or ForwardOptions()
+    torque = options.torque if options.torque is not None else PathTorque(robot, trajectory, rods=rods)
     theta0, omega0 = start_state(robot, trajectory)
     t = trajectory.t
     return forward(robot, torque, (t[0], t[-1]), theta0, omega0, options, t_eval=t, breaks=torque.breaks,
@@ -817,3 +831,80 @@ def estimate_status(error_theta: np.ndarray, error_omega: np.ndarray, error_alph
         if value > bound:
             return "inaccurate", f"{what}: estimated {name} error {value:.2g} {unit} > the stated {bound:g}"
     return "ok", ""
+
+
+def torque_label(torque) -> str:
+    """How a forward run's torque source names itself (``reference`` when none is given)."""
+    return "reference" if torque is None else str(getattr(torque, "label", type(torque).__name__))
+
+
+#: Largest torque file read (bytes): a row "t,tau1,tau2,tau3" of full-precision floats is ~80 bytes, so
+#: 32 MiB holds ~400 000 rows (a tidy run output, one row per chain, ~130 000 samples).
+TORQUE_MAX_BYTES = 32 * 2**20
+
+
+class TableTorque:
+    """tau(t) from samples (t_k, tau_k): linear between them (a torque file gives nothing finer), every
+    sample time a break (the steps end there, so each step integrates one linear piece), refused outside
+    [t_0, t_last] (no extrapolation)."""
+
+    def __init__(self, t: np.ndarray, tau: np.ndarray, label: str = "table"):
+        self.t = np.asarray(t, dtype=float)
+        self.tau = np.asarray(tau, dtype=float)
+        self.breaks = list(self.t[1:-1])
+        self.label = label
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        slack = 1e-9 * (self.t[-1] - self.t[0])
+        if t.min() < self.t[0] - slack or t.max() > self.t[-1] + slack:
+            raise ParameterError(f"torque {self.label} covers t = {self.t[0]:g} .. {self.t[-1]:g} s, not "
+                                 f"{t.min():g} .. {t.max():g} s (no extrapolation)")
+        return np.stack([np.interp(t, self.t, self.tau[:, i]) for i in range(3)], axis=1)
+
+
+def read_torque_csv(path: str, max_bytes: int = TORQUE_MAX_BYTES) -> TableTorque:
+    """A torque file: a CSV with a header and either the columns t, tau1, tau2, tau3 (s, N m; one row per
+    sample) or the columns t, chain, tau of a ``delta-study run`` output (one row per sample and chain
+    1..3). t strictly increasing, every value finite, at least 2 samples; a one-line ParameterError naming
+    the file otherwise."""
+    import csv
+    import io as _io
+
+    from study.io import read_bounded_text
+
+    text = read_bounded_text(path, "torque file", max_bytes)
+    rows = [row for row in csv.reader(_io.StringIO(text)) if row and any(cell.strip() for cell in row)]
+    if not rows:
+        raise ParameterError(f"torque file {path!r} is empty (need a header t,tau1,tau2,tau3 and samples)")
+    header = [cell.strip().lower() for cell in rows[0]]
+    wide = all(c in header for c in ("t", "tau1", "tau2", "tau3"))
+    tidy = all(c in header for c in ("t", "chain", "tau"))
+    if not (wide or tidy):
+        raise ParameterError(f"torque file {path!r} needs the columns t,tau1,tau2,tau3 or t,chain,tau (a run "
+                             f"output), got {','.join(header)}")
+    names = ("t", "tau1", "tau2", "tau3") if wide else ("t", "chain", "tau")
+    columns = [header.index(c) for c in names]
+    values = np.empty((len(rows) - 1, len(names)))
+    for k, row in enumerate(rows[1:]):
+        try:
+            values[k] = [float(row[j]) for j in columns]
+        except (IndexError, ValueError):
+            raise ParameterError(f"torque file {path!r} line {k + 2}: a value is missing or not a number") from None
+        if not np.isfinite(values[k]).all():
+            raise ParameterError(f"torque file {path!r} line {k + 2} has a NaN or infinite value")
+    if wide:
+        t, tau = values[:, 0], values[:, 1:4]
+    else:
+        chains = np.tile([1.0, 2.0, 3.0], len(values) // 3)
+        ordered = len(values) % 3 == 0 and np.array_equal(values[:, 1], chains)
+        same_t = np.all(values[0::3, 0] == values[1::3, 0]) and np.all(values[0::3, 0] == values[2::3, 0])
+        if not (ordered and same_t):
+            raise ParameterError(f"torque file {path!r}: a run output needs chains 1, 2, 3 at every t, in order")
+        t, tau = values[0::3, 0], values[:, 2].reshape(-1, 3)
+    if len(t) < 2:
+        raise ParameterError(f"torque file {path!r} has {len(t)} samples, fewer than 2")
+    if not np.all(np.diff(t) > 0):
+        k = int(np.argmax(~(np.diff(t) > 0)))
+        raise ParameterError(f"torque file {path!r}: t is not strictly increasing after t = {t[k]:g} s")
+    return TableTorque(t, tau, label=f"file {path}")

@@ -22,12 +22,13 @@ the stated accuracy.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from study.delta.dynamics import require_inertia
-from study.delta.forward import PathTorque, _nodes, _stage_times, _steps_per_piece, estimate_status
+from study.delta.forward import (PathTorque, _nodes, _stage_times, _steps_per_piece, estimate_status,
+                                 torque_label)
 from study.delta.kinematics import forearm_vectors
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
@@ -65,6 +66,9 @@ class PinocchioOptions:
         iterations (the KKT system is solved with mu and refined; 20 iterations reach roundoff here).
     gap_limit : float
         Forward mode: largest ball-joint gap (m) along the run for status ``ok``.
+    torque : callable or None
+        Forward mode: tau(t) with ``breaks`` and ``label`` (``study.delta.forward.TableTorque``); None: the
+        reference torques along the path.
     """
 
     newton_tol: float = 1e-13
@@ -78,6 +82,13 @@ class PinocchioOptions:
     prox_mu: float = 1e-9
     prox_max_iter: int = 20
     gap_limit: float = 1e-10
+    torque: object = None
+
+    def record(self) -> dict:
+        """The settings as plain values (the torque source by its label)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "torque"}
+        out["torque"] = torque_label(self.torque)
+        return out
 
 
 #: What ``ok`` promises, by mode (measured numbers in README.md).
@@ -262,7 +273,7 @@ class _Forward:
 
 def _run_forward(solver: _Solver, robot: Robot, trajectory: Trajectory, rods: bool):
     options = solver.options
-    torque = PathTorque(robot, trajectory, rods=rods)
+    torque = options.torque if options.torque is not None else PathTorque(robot, trajectory, rods=rods)
     # the start: the path's first sample solved as in inverse mode (Pinocchio's Newton and Jacobians)
     q0, gap0, _, _ = solver.position(pm.home_configuration(robot, solver.delta), trajectory.position[0])
     J0 = solver._jacobian(q0)
@@ -316,7 +327,7 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> Pi
     solver = _Solver(robot, rods, options)
     setup = time.perf_counter() - start
     start = time.perf_counter()
-    settings = asdict(options)
+    settings = options.record()
     if mode == "inverse":
         (theta, omega, alpha, tau, P, residual, cond, status, message, extra,
          info) = _run_inverse(solver, robot, trajectory)
