@@ -127,10 +127,10 @@ class _Solver:
         return pm.gap_jacobian(self.delta, self.data)
 
     def position(self, q: np.ndarray, P: np.ndarray):
-        """Newton on the 18 gaps with the platform at P: (q, largest gap (m), iterations, cond(J_u))."""
+        """Newton on the 18 gaps with the platform at P: (q, largest gap (m), iterations, cond(J_u), and the
+        gap Jacobian J (18, nv) at the solution)."""
         q = q.copy()
         q[self.delta.platform_q:self.delta.platform_q + 3] = P
-        cond = np.nan
         for iteration in range(self.options.newton_max_iter + 1):
             gap = self._gaps(q)
             worst = float(np.max(np.abs(gap)))
@@ -144,9 +144,9 @@ class _Solver:
             # the platform's update has no linear part: integrate() turns it about its centre, P stays
             q = self.pin.integrate(self.model, q, dv)
             q[self.delta.platform_q:self.delta.platform_q + 3] = P
-        J_u = self._jacobian(q)[:, self.unknown]
-        cond = float(np.linalg.cond(J_u))
-        return q, worst, iteration, cond
+        J = self._jacobian(q)
+        cond = float(np.linalg.cond(J[:, self.unknown]))
+        return q, worst, iteration, cond, J
 
     def velocity(self, q: np.ndarray, V: np.ndarray, J: np.ndarray) -> np.ndarray:
         """v with the platform's linear velocity V (world) and J v = 0 (the gaps' rates)."""
@@ -193,8 +193,7 @@ def _run_inverse(solver: _Solver, robot: Robot, trajectory: Trajectory):
     q = pm.home_configuration(robot, solver.delta)
     status, message = "ok", ""
     for k in range(n):
-        q, gap, iterations, cond[k] = solver.position(q, trajectory.position[k])
-        J = solver._jacobian(q)
+        q, gap, iterations, cond[k], J = solver.position(q, trajectory.position[k])
         v = solver.velocity(q, trajectory.velocity[k], J)
         a = solver.acceleration(q, v, trajectory.acceleration[k], J)
         tau[k], balance = solver.torques(q, v, a, J)
@@ -275,8 +274,7 @@ def _run_forward(solver: _Solver, robot: Robot, trajectory: Trajectory, rods: bo
     options = solver.options
     torque = options.torque if options.torque is not None else PathTorque(robot, trajectory, rods=rods)
     # the start: the path's first sample solved as in inverse mode (Pinocchio's Newton and Jacobians)
-    q0, gap0, _, _ = solver.position(pm.home_configuration(robot, solver.delta), trajectory.position[0])
-    J0 = solver._jacobian(q0)
+    q0, gap0, _, _, J0 = solver.position(pm.home_configuration(robot, solver.delta), trajectory.position[0])
     v0 = solver.velocity(q0, trajectory.velocity[0], J0)
     fwd = _Forward(solver, options)
     t = trajectory.t
@@ -347,6 +345,9 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> Pi
         finite = all(np.isfinite(x).all() for x in (theta, omega, alpha, P, residual))
         if not finite:
             status, message = "non-finite", "Pinocchio's constraintDynamics returned non-finite values"
+        elif not out["gap0"] <= options.newton_tol:
+            status, message = "not-converged", (f"Newton left a ball-joint gap of {out['gap0']:.2g} m > "
+                                                f"{options.newton_tol:g} m at the start")
         elif status == "ok" and not np.max(residual) <= options.gap_limit:
             status, message = "inaccurate", (f"ball-joint gap {np.max(residual):.2g} m > {options.gap_limit:g} m "
                                              "(constraint drift)")
