@@ -323,3 +323,11 @@ def test_simulate_refuses_a_pipeline_without_forward_mode(tmp_path, capsys):
     out = tmp_path / "x.csv"
     assert main(["simulate", "--pipeline", "lumped-mass", "--torque", "reference", "--out", str(out)]) == 2
     assert "no forward mode" in capsys.readouterr().err
+
+
+def test_at_rest_under_the_static_torques_it_stays_at_rest(robot):
+    trajectory = straight_line(robot, speed=0.0, duration=0.05)
+    result = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"})
+    # the gravity torques hold the pose: no motion, no error (and a zero peak rate is no reason to fail)
+    assert result.status == "ok", result.message
+    assert np.abs(result.theta - result.theta[0]).max() <= 1e-14 and np.abs(result.omega).max() <= 1e-12

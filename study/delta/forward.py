@@ -815,16 +815,19 @@ def estimate_status(error_theta: np.ndarray, error_omega: np.ndarray, error_alph
                     omega: np.ndarray, alpha: np.ndarray, accuracy, what: str) -> tuple[str, str]:
     """Status and one-line message of a forward run from its own error estimate against the stated
     ``accuracy`` (``Accuracy``: abs_theta, rel_omega, rel_alpha; the peaks are the run's own)."""
+    def of_peak(error, value):
+        # per chain: the largest error over the run's own peak (a chain at rest with no error: 0)
+        error, peak = np.max(error, axis=0), np.max(np.abs(value), axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return float(np.max(np.where(error == 0.0, 0.0, error / peak)))
+
     checks = []
-    with np.errstate(invalid="ignore", divide="ignore"):
-        if accuracy.abs_theta is not None:
-            checks.append(("theta", float(np.max(error_theta)), accuracy.abs_theta, "rad"))
-        if accuracy.rel_omega is not None:
-            checks.append(("omega", float(np.max(np.max(error_omega, axis=0) / np.max(np.abs(omega), axis=0))),
-                           accuracy.rel_omega, "of peak"))
-        if accuracy.rel_alpha is not None:
-            checks.append(("alpha", float(np.max(np.max(error_alpha, axis=0) / np.max(np.abs(alpha), axis=0))),
-                           accuracy.rel_alpha, "of peak"))
+    if accuracy.abs_theta is not None:
+        checks.append(("theta", float(np.max(error_theta)), accuracy.abs_theta, "rad"))
+    if accuracy.rel_omega is not None:
+        checks.append(("omega", of_peak(error_omega, omega), accuracy.rel_omega, "of peak"))
+    if accuracy.rel_alpha is not None:
+        checks.append(("alpha", of_peak(error_alpha, alpha), accuracy.rel_alpha, "of peak"))
     for name, value, bound, unit in checks:
         if not np.isfinite(value):
             return "non-finite", f"{what}: the error estimate of {name} is not finite"
