@@ -184,14 +184,19 @@ def test_forward_under_reference_torques_reproduces_the_motion(robot, make):
     assert error <= 2.0 * result.extra["error_theta"].max() + 1e-13
 
 
-def test_a_coarse_step_is_not_ok(robot):
+def test_a_coarse_step_is_not_ok_unless_refined(robot):
     trajectory = pick_and_place_cycle(robot, duration=0.5)
-    result = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"}, fw.ForwardOptions(step=1e-3))
+    coarse = fw.ForwardOptions(step=1e-3, max_halvings=0)
+    result = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"}, coarse)
     # measured: step halving estimates 7e-9 rad at 5e-4 s (an even number of steps per 1 ms sample)
     assert result.status == "inaccurate" and "theta" in result.message and "\n" not in result.message
     reference = run_pipeline("loop-closure", robot, trajectory)
-    assert np.abs(result.theta - reference.theta).max() > get_spec("loop-closure").stated_accuracy(
-        {"mode": "forward"}).abs_theta  # and it really is outside the stated accuracy
+    stated = get_spec("loop-closure").stated_accuracy({"mode": "forward"}).abs_theta
+    assert np.abs(result.theta - reference.theta).max() > stated  # and it really is outside the stated accuracy
+    # with halvings allowed, the run halves its step until the estimate meets the figure (5e-4 -> 1.25e-4 s)
+    refined = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"}, fw.ForwardOptions(step=1e-3))
+    assert refined.status == "ok" and refined.options["halvings"] == 2
+    assert np.abs(refined.theta - reference.theta).max() <= stated
 
 
 def test_rk4_converges_at_fourth_order(robot):

@@ -75,6 +75,10 @@ class ForwardOptions:
         Run the second integration of the error estimate (step halving, or the looser DOP853 run).
     estimate_factor : float
         DOP853: the looser run's tolerances are this many times the given ones.
+    max_halvings : int
+        The pipelines' forward mode: while the step-halving estimate exceeds the stated accuracy, the run
+        is repeated at half the step, at most this many times (a 2 ms rest-to-rest move needs 1/4 of the
+        default step; the status reports the last run).
     torque : callable or None
         The pipelines' forward mode (``forward_along``): tau(t) for arrays of times, with ``breaks`` and a
         ``label`` (``TableTorque``, ``PathTorque``); None: the reference torques along the path.
@@ -86,6 +90,7 @@ class ForwardOptions:
     atol: float = 1e-12
     estimate: bool = True
     estimate_factor: float = 1e3
+    max_halvings: int = 3
     torque: object = None
 
     def record(self) -> dict:
@@ -102,6 +107,8 @@ class ForwardOptions:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
                     or value <= 0.0:
                 raise ParameterError(f"forward option {name} must be a positive number, got {value!r}")
+        if isinstance(self.max_halvings, bool) or not isinstance(self.max_halvings, int) or self.max_halvings < 0:
+            raise ParameterError(f"forward option max_halvings must be a whole number >= 0, got {self.max_halvings!r}")
 
 
 @dataclass

@@ -7,7 +7,8 @@ Variant ``mode``: ``inverse`` (default) is the above; ``forward`` is the referen
 torques along the path (its law evaluated at every stage time), from the path's start at its initial
 rates. It returns theta, omega, alpha and the platform (forward kinematics) at the samples, to be compared
 with the path's motion; tau is its input (kept in ``extra["tau_input"]``), not a result. Its status is
-the step-halving estimate against its stated accuracy (``inaccurate`` above it).
+the step-halving estimate against its stated accuracy (``inaccurate`` above it, after at most
+``ForwardOptions.max_halvings`` reruns at half the step).
 """
 
 from __future__ import annotations
@@ -59,24 +60,36 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> Pi
 
 def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> PipelineResult:
     """``loop-closure:mode=forward``: the reference forward dynamics driven by the reference torques."""
+    from dataclasses import replace
+
     from study.delta.forward import ForwardOptions, estimate_status, forward_along
 
     start = time.perf_counter()
     options = options if options is not None else ForwardOptions()
-    run = forward_along(robot, trajectory, options)
+    evaluations = 0
+    for halving in range(options.max_halvings + 1):
+        # a violent path (a 2 ms rest-to-rest move) needs a finer step than the default: halve it while the
+        # estimate says the stated accuracy is missed (RK4 only; DOP853 has its tolerances)
+        run = forward_along(robot, trajectory, options)
+        evaluations += run.n_evaluations
+        what = (f"RK4 step halving (step {run.options.get('max_step', options.step):.3g} s)"
+                if options.method == "rk4" else f"{options.method} at rtol {options.rtol:g}")
+        status, message = estimate_status(run.error_theta, run.error_omega, run.error_alpha, run.omega,
+                                          run.alpha, FORWARD_ACCURACY, what)
+        if status != "inaccurate" or options.method != "rk4" or not options.estimate:
+            break
+        if halving < options.max_halvings:
+            options = replace(options, step=0.5 * run.options["max_step"])  # half the step it took
     elapsed = time.perf_counter() - start
     # The loop-closure gap of the integrated states (the platform by forward kinematics): roundoff.
     residual = np.max(np.abs(np.linalg.norm(forearm_vectors(robot, run.P, run.theta), axis=-1) - robot.Lf),
                       axis=-1)
-    what = (f"RK4 step halving (step {run.options.get('max_step', options.step):.3g} s)"
-            if options.method == "rk4" else f"{options.method} at rtol {options.rtol:g}")
-    status, message = estimate_status(run.error_theta, run.error_omega, run.error_alpha, run.omega, run.alpha,
-                                      FORWARD_ACCURACY, what)
     extra = {"tau_input": run.tau, "error_theta": run.error_theta, "error_omega": run.error_omega,
              "error_alpha": run.error_alpha, "energy_error": run.energy_error}
     return PipelineResult("loop-closure", dict(variant), trajectory.t, run.theta, run.omega, run.P, residual,
                           alpha=run.alpha, tau=None, status=status, message=message, solve_seconds=elapsed,
-                          options={**run.options, "n_evaluations": run.n_evaluations}, extra=extra)
+                          options={**run.options, "n_evaluations": evaluations, "halvings": halving},
+                          extra=extra)
 
 
 def describe(robot: Robot, variant: dict) -> dict:

@@ -22,7 +22,7 @@ the stated accuracy.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -57,6 +57,9 @@ class PinocchioOptions:
         even number of equal steps (the coarse run of the estimate takes twice the step).
     estimate : bool
         Forward mode: run the step-halving estimate (a second run at twice the step).
+    max_halvings : int
+        Forward mode: while the run misses its stated accuracy (``inaccurate``), repeat it at half the step,
+        at most this many times.
     Kp, Kd : float
         Baumgarte gains of the constraints (1/s^2, 1/s): the constraint acceleration is
         J a + J' v = -Kd J v - Kp gap, damping the drift of the integrated gaps (critically damped at
@@ -76,6 +79,7 @@ class PinocchioOptions:
     cond_limit: float = 1e6
     step: float = 1e-4
     estimate: bool = True
+    max_halvings: int = 2
     Kp: float = 1e4
     Kd: float = 200.0
     prox_accuracy: float = 1e-14
@@ -270,8 +274,7 @@ class _Forward:
         return np.array(qs), np.array(vs), None
 
 
-def _run_forward(solver: _Solver, robot: Robot, trajectory: Trajectory, rods: bool):
-    options = solver.options
+def _run_forward(solver: _Solver, robot: Robot, trajectory: Trajectory, rods: bool, options: PinocchioOptions):
     torque = options.torque if options.torque is not None else PathTorque(robot, trajectory, rods=rods)
     # the start: the path's first sample solved as in inverse mode (Pinocchio's Newton and Jacobians)
     q0, gap0, _, _, J0 = solver.position(pm.home_configuration(robot, solver.delta), trajectory.position[0])
@@ -313,6 +316,23 @@ def _run_forward(solver: _Solver, robot: Robot, trajectory: Trajectory, rods: bo
     return out, ""
 
 
+def _forward_status(out: dict, options: PinocchioOptions) -> tuple[str, str]:
+    """A forward run's status from its own indicators: finite output, the start's Newton gap, the
+    step-halving estimate against the stated accuracy, the ball-joint gaps along the run."""
+    if not all(np.isfinite(out[k]).all() for k in ("theta", "omega", "alpha", "P", "residual")):
+        return "non-finite", "Pinocchio's constraintDynamics returned non-finite values"
+    if not out["gap0"] <= options.newton_tol:
+        return "not-converged", (f"Newton left a ball-joint gap of {out['gap0']:.2g} m > {options.newton_tol:g} m "
+                                 "at the start")
+    status, message = estimate_status(out["error_theta"], out["error_omega"], out["error_alpha"], out["omega"],
+                                      out["alpha"], ACCURACY["forward"],
+                                      f"RK4 step halving (step {out['max_step']:.3g} s)")
+    if status == "ok" and not np.max(out["residual"]) <= options.gap_limit:
+        return "inaccurate", (f"ball-joint gap {np.max(out['residual']):.2g} m > {options.gap_limit:g} m "
+                              "(constraint drift)")
+    return status, message
+
+
 def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> PipelineResult:
     """Pipeline ``pinocchio`` (module docstring); ``options`` a ``PinocchioOptions`` or None."""
     require_inertia(robot)
@@ -331,30 +351,30 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> Pi
          info) = _run_inverse(solver, robot, trajectory)
         settings.update(info)
     else:
-        out, failure = _run_forward(solver, robot, trajectory, rods)
-        if out is None:
-            n = trajectory.n
-            nan = np.full((n, 3), np.nan)
-            return PipelineResult("pinocchio", dict(variant), trajectory.t, nan, nan.copy(), nan.copy(),
-                                  np.full(n, np.nan), alpha=nan.copy(), status="non-finite", message=failure,
-                                  setup_seconds=setup, solve_seconds=time.perf_counter() - start, options=settings)
+        run_options, evaluations = options, 0
+        for halving in range(options.max_halvings + 1):
+            # a violent path (a 2 ms rest-to-rest move) needs a finer step than the default: halve it while
+            # the run misses its stated accuracy
+            out, failure = _run_forward(solver, robot, trajectory, rods, run_options)
+            if out is None:
+                n = trajectory.n
+                nan = np.full((n, 3), np.nan)
+                return PipelineResult("pinocchio", dict(variant), trajectory.t, nan, nan.copy(), nan.copy(),
+                                      np.full(n, np.nan), alpha=nan.copy(), status="non-finite", message=failure,
+                                      setup_seconds=setup, solve_seconds=time.perf_counter() - start,
+                                      options=settings)
+            evaluations += out["evaluations"]
+            status, message = _forward_status(out, run_options)
+            if status != "inaccurate" or not options.estimate:
+                break
+            if halving < options.max_halvings:
+                run_options = replace(run_options, step=0.5 * out["max_step"])  # half the step it took
         theta, omega, alpha, P, residual = out["theta"], out["omega"], out["alpha"], out["P"], out["residual"]
         tau, cond = None, None
-        status, message = estimate_status(out["error_theta"], out["error_omega"], out["error_alpha"], omega, alpha,
-                                          ACCURACY["forward"], f"RK4 step halving (step {out['max_step']:.3g} s)")
-        finite = all(np.isfinite(x).all() for x in (theta, omega, alpha, P, residual))
-        if not finite:
-            status, message = "non-finite", "Pinocchio's constraintDynamics returned non-finite values"
-        elif not out["gap0"] <= options.newton_tol:
-            status, message = "not-converged", (f"Newton left a ball-joint gap of {out['gap0']:.2g} m > "
-                                                f"{options.newton_tol:g} m at the start")
-        elif status == "ok" and not np.max(residual) <= options.gap_limit:
-            status, message = "inaccurate", (f"ball-joint gap {np.max(residual):.2g} m > {options.gap_limit:g} m "
-                                             "(constraint drift)")
         extra = {"platform_angles": out["angles"], "tau_input": out["tau"], "error_theta": out["error_theta"],
                  "error_omega": out["error_omega"], "error_alpha": out["error_alpha"]}
-        settings.update(n_evaluations=out["evaluations"], max_prox_iterations=out["max_prox_iter"],
-                        steps=out["steps"], max_step=out["max_step"])
+        settings.update(n_evaluations=evaluations, max_prox_iterations=out["max_prox_iter"],
+                        steps=out["steps"], max_step=out["max_step"], halvings=halving)
     elapsed = time.perf_counter() - start
     return PipelineResult("pinocchio", dict(variant), trajectory.t, theta, omega, P, residual, cond=cond,
                           alpha=alpha, tau=tau, status=status, message=message, setup_seconds=setup,
