@@ -6,10 +6,12 @@ as tau = M(theta) alpha + h(theta, omega): the ``inertia`` part is linear in alp
 ``velocity`` parts do not depend on it. Here M and h are written directly in joint space, in the
 Jacobian-transpose form of the same bodies (``_Model``, ``_terms``): every body's velocity is linear in
 omega, v = J omega, so M = sum m J'J (plus the arms' I_arm) and h = sum m J' (a at alpha = 0, minus
-gravity). This is a second evaluation of the reference's mass model, vectorised over states and cheap
-enough for an integrator (about 0.1 ms a state against 2 ms through ``reference_torques``); the tests
-check M alpha + h against ``reference_torques`` to roundoff, M against the kinetic energy, and the
-integration against a power balance.
+gravity). This is a second evaluation of the reference's mass model: vectorised over states in numpy
+(``mass_matrix``, ``bias``: 0.4 ms for one state, against 2 ms through ``reference_torques``) and the
+same formulas compiled for one state (``_state_kernel``, numba, cached on disk: the first run in a fresh
+clone compiles for ~30 s), which the RK4 loop calls. The tests check M alpha + h against
+``reference_torques`` to roundoff, M against the kinetic energy, the kernel against the numpy form, and
+the integration against a power balance.
 
 The state is the arm angles theta and rates omega (minimal coordinates). The platform P follows from the
 forward kinematics of theta (the lower assembly of the three spheres, as
@@ -20,10 +22,13 @@ the integration with one line (``UnreachableError``), no result.
 
 Integrators (``ForwardOptions.method``):
 
-- ``rk4``: the classical fourth-order Runge-Kutta method at a fixed step h that divides every output
-  interval; tau is asked for at t, t + h/2 and t + h only (so a torque known on a grid of spacing h/2 is
-  enough). Its error estimate is step halving: the run is repeated at 2 h and, with a global error
-  ~ c h^4, |y_h - y_2h| / 15 estimates the error of y_h (Richardson).
+- ``rk4``: the classical fourth-order Runge-Kutta method at a fixed step h that divides every piece
+  between output times and breaks (``forward(breaks=...)``: where the torque or its rate jumps, e.g. the
+  cycle's segment ends; a step across such a kink loses the method's order: on the 0.5 s cycle the
+  error was 1.4e-5 rad with kinks inside steps, 4.6e-10 with the steps ending on them, at 2.5e-4 s); tau
+  is asked for at the start (just inside it), middle and end (just inside) of every step, in one
+  vectorised call. Its error estimate is step halving: the run is repeated at 2 h and, with a global
+  error ~ c h^4, |y_h - y_2h| / 15 estimates the error of y_h (Richardson).
 - ``DOP853``: SciPy's eighth-order Dormand-Prince pair (``solve_ivp``) at ``rtol``, ``atol``; tau at any t.
   Its error estimate is the difference to a second run at tolerances ``estimate_factor`` times looser (an
   over-estimate of the tighter run's error when the error scales with the tolerance).
