@@ -101,7 +101,8 @@ def describe(robot: Robot, variant: dict) -> dict:
 
 SPEC = PipelineSpec(
     name="loop-closure", run=run, describe=describe, variants=VARIANTS, label="loop closure", colour="black",
-    summary="closed-form inverse kinematics and velocity Jacobian (the reference)", reference=True,
+    summary="closed-form inverse kinematics and velocity Jacobian (the reference); mode=forward: the "
+            "reference forward dynamics under the reference torques", reference=True,
     quantities=("theta", "omega", "alpha", "tau"),
     variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")),
     sources=("study/pipelines/loop_closure.py", "study/delta/kinematics.py", "study/delta/dynamics.py",
