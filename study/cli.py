@@ -250,7 +250,8 @@ def cmd_simulate(args) -> int:
     from study.delta.forward import read_torque_csv
     from study.experiments.cases import path_fields
     from study.io import atomic_paths, check_output, dump_csv, dump_json
-    from study.pipelines import get_spec, parse_variant_args, run_pipeline
+    from study.experiments.cases import parse_variants
+    from study.pipelines import get_spec, run_pipeline
     from study.provenance import provenance
 
     if not args.out.endswith(".csv"):
@@ -262,7 +263,7 @@ def cmd_simulate(args) -> int:
     if "forward" not in spec.variants.get("mode", ()) or args.pipeline not in FORWARD_OPTIONS:
         with_forward = ", ".join(FORWARD_OPTIONS)
         raise StudyError(f"pipeline {args.pipeline!r} has no forward mode (pipelines with one: {with_forward})")
-    variant = {**parse_variant_args(args.variant), "mode": "forward"}
+    variant = {**parse_variants(args.variant), "mode": "forward"}  # a key given twice is refused
     module, name = FORWARD_OPTIONS[args.pipeline]
     options = getattr(importlib.import_module(module), name)()
     if args.step is not None:

@@ -192,6 +192,8 @@ ONE_SHORT_LINE = ["--plan", "0", "--elevation", "0", "--duration", "0.02"]
      "'solver' is given twice"),
     (["run", "--pipeline", "simplified:solver=lu,solver=lstsq"], "'solver' is given twice"),
     (["run", "--pipeline", "simplified:solver=lu", "--variant", "solver=lstsq"], "'solver' is given twice"),
+    (["simulate", "--pipeline", "loop-closure", "--torque", "reference", "--variant", "mode=forward", "--variant",
+      "mode=forward"], "'mode' is given twice"),
     (["sweep", "--pipeline", "simplified", "--variant", "solver=lu", "--variant", "solver=lu", *ONE_SHORT_LINE],
      "'solver' is given twice"),
     (["sweep", "--pipeline", "simplified:solver=lu", "--variant", "solver=lstsq", *ONE_SHORT_LINE], "contradicts"),
@@ -201,7 +203,7 @@ ONE_SHORT_LINE = ["--plan", "0", "--elevation", "0", "--duration", "0.02"]
 def test_ambiguous_arguments_are_one_line_exit_2_and_leave_nothing(tmp_path, capsys, args, message):
     """Regression: --law '' meant the default law, and a variant key given twice was taken silently (the
     last one won)."""
-    out = tmp_path / ("x.csv" if args[0] == "run" else "sweep")
+    out = tmp_path / ("sweep" if args[0] == "sweep" else "x.csv")
     assert main([*args, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err and message in err, err
