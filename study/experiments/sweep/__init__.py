@@ -15,6 +15,10 @@ What a table promises:
   and row count of each table); a rerun keeps them only if all of that verifies, and rebuilds them otherwise.
   The manifest is removed before the tables are rewritten and written after them, so a sweep killed half-way
   never leaves a manifest that vouches for another sweep's tables.
+- Every input (payloads, robots, a CSV path's file, the case keys) is checked before the folder is made; a
+  sweep that fails before it has stored a case (an unreachable scheduler, a full disk, Ctrl-C) removes the
+  lock, ``cases/`` and the folder it made. A cached file or a table that is not a regular file (a FIFO, a
+  link, a device) is never opened: it is recomputed or rebuilt in place of what was there.
 - Stale temporary files of the folder are removed at the start (the lock guarantees they are orphans);
   worker processes die with their parent and ignore Ctrl-C (the parent alone reports it, in one line).
 
