@@ -386,36 +386,86 @@ def cmd_regress(args) -> int:
     from study.paths import BASELINE, ResultsDir, SweepDir
 
     baseline = SweepDir(args.baseline) if args.baseline else BASELINE
-    try:
-        old = read_metrics(baseline.metrics)
-    except FileNotFoundError:
-        raise StudyError(f"no baseline at {baseline.metrics}; create one with 'make baseline'") from None
-    except (ValueError, KeyError) as exc:
-        raise StudyError(f"the baseline {baseline.metrics} is unreadable: {str(exc).splitlines()[0]}") from None
+    if not os.path.lexists(baseline.metrics):
+        raise StudyError(f"no baseline at {baseline.metrics}; create one with 'make baseline'")
+    old = rg.read_table(baseline.metrics, "baseline")
+    spread_path = baseline.root / rg.SPREAD_FILE
+    spread = rg.read_table(spread_path, "baseline spread") if os.path.lexists(spread_path) else None
     result = _baseline_sweep(args, args.out or str(ResultsDir().regress.root))
-    comparison = rg.compare(read_metrics(SweepDir(result.out_dir).metrics), old)
+    comparison = rg.compare(read_metrics(SweepDir(result.out_dir).metrics), old, spread)
+    if spread is None:
+        print(f"note: no {spread_path}: the declared tolerances alone (make baseline measures the spread)")
     print(rg.format_report(comparison))
     return 0 if comparison.ok else 1
 
 
+def _perturbed_sweep(args, environment: dict[str, str], out: str):
+    """The baseline preset rerun in a separate process under ``environment`` (OpenBLAS reads
+    OPENBLAS_CORETYPE when it loads), into the fresh folder ``out``; its metrics table."""
+    import subprocess
+
+    from study.io import read_metrics
+    from study.paths import SweepDir
+
+    command = [sys.executable, "-m", "study", "sweep", "--preset", "baseline", "--out", out,
+               "--jobs", str(args.jobs)] + (["--robot", args.robot] if args.robot else [])
+    done = subprocess.run(command, env={**os.environ, **environment}, capture_output=True, text=True)
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["(no message)"])[-1]
+        raise StudyError(f"the baseline rerun under {environment} failed: {last}")
+    return read_metrics(SweepDir(out).metrics)
+
+
 def cmd_baseline(args) -> int:
-    from study.io import write_csv, write_json
-    from study.paths import BASELINE, ResultsDir
+    import shutil
+    import tempfile
+
+    from study import regress as rg
+    from study.cases import N_CHAINS
+    from study.io import read_metrics, write_csv, write_json
+    from study.paths import BASELINE, SweepDir
 
     if not args.reason.strip():
         raise StudyError("--reason must say why the baseline changes")
-    result = _baseline_sweep(args, ResultsDir().regress.root)
-    failed = result.metrics[result.metrics.status == "failed"]
-    if not failed.empty:
-        from study.cases import N_CHAINS
-        raise StudyError(f"{len(failed) // N_CHAINS} baseline cases failed; a baseline must not record failures "
-                         f"(first: {failed.iloc[0].message})")
-    manifest = json.loads(ResultsDir().regress.manifest.read_text())
+    work = tempfile.mkdtemp(prefix="delta-study-baseline-")
+    try:
+        # the reference is computed afresh (a cached rerun may come from another kernel), then the preset
+        # again under each perturbation, each in its own process and folder
+        result = _baseline_sweep(args, os.path.join(work, "reference"))
+        reference = read_metrics(SweepDir(result.out_dir).metrics)
+        failed = reference[reference.status == "failed"]
+        if not failed.empty:
+            raise StudyError(f"{len(failed) // N_CHAINS} baseline cases failed; a baseline must not record "
+                             f"failures (first: {failed.iloc[0].message})")
+        perturbed = []
+        for k, environment in enumerate(rg.PERTURBATIONS):
+            print(f"baseline: rerun under {' '.join(f'{a}={b}' for a, b in environment.items())}", flush=True)
+            perturbed.append(_perturbed_sweep(args, environment, os.path.join(work, f"perturbed-{k}")))
+        try:
+            spread = rg.measure_spread(reference, perturbed)
+        except ValueError as exc:
+            raise StudyError(f"the baseline does not reproduce: {exc}") from None
+        manifest = json.loads(SweepDir(result.out_dir).manifest.read_text())
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
     manifest["reason"] = args.reason
-    columns = [c for c in result.metrics.columns if c != "case"]
-    write_csv(result.metrics[columns], BASELINE.metrics)
+    manifest["spread"] = {
+        "file": rg.SPREAD_FILE,
+        "perturbations": [dict(e) for e in rg.PERTURBATIONS],
+        "measure": "per case, chain and compared metric, the largest |perturbed - baseline| over the "
+                   "perturbations (the preset rerun in a separate process under each environment); in decades "
+                   "(|log10 ratio|) for metrics their spec declares chaotic",
+        "rule": f"drift when |new - old| > atol + rtol |old| + {rg.SPREAD_MULTIPLE:g} x spread (chaotic: "
+                f"|log10 new/old| > decades + {rg.SPREAD_MULTIPLE:g} x spread)",
+        "largest": {m: float(spread[m].max()) for m in spread.columns if m not in rg.KEY_COLUMNS
+                    and spread[m].notna().any()},
+    }
+    columns = [c for c in reference.columns if c != "case"]
+    write_csv(reference[columns], BASELINE.metrics)
+    write_csv(spread, BASELINE.root / rg.SPREAD_FILE)
     write_json(manifest, BASELINE.manifest)
-    print(f"baseline: {len(result.metrics)} rows -> {BASELINE.metrics} ({args.reason})")
+    print(f"baseline: {len(reference)} rows -> {BASELINE.metrics}, spread -> {BASELINE.root / rg.SPREAD_FILE} "
+          f"({args.reason})")
     return 0
 
 

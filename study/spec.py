@@ -11,6 +11,8 @@ pipeline module can import it without a cycle.
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
@@ -30,20 +32,50 @@ QUANTITY_METRICS = {
 COMMON_METRICS = ("max_platform_error", "max_platform_angle", "max_residual")
 
 
+#: Every metric a tolerance may be declared for.
+ALL_METRICS = tuple(m for ms in QUANTITY_METRICS.values() for m in ms) + COMMON_METRICS
+
+
 def compared_metrics(quantities: tuple[str, ...]) -> tuple[str, ...]:
     """The regression-compared metrics of a pipeline computing ``quantities``."""
     return tuple(m for q in quantities for m in QUANTITY_METRICS[q]) + COMMON_METRICS
 
 
+#: How a metric reproduces, which decides how the regression compares it (``Tolerance.kind``).
+VALUE = "value"  # deterministic to roundoff: |new - old| within atol + rtol |old| (+ the measured spread)
+SOLVER = "solver"  # it sits at a solver's stopping tolerance: atol is that tolerance, moved to the metric's
+#                    units from the pipeline's own Options (``Tolerance.of_case``), + the measured spread
+CHAOTIC = "chaotic"  # a diverging or chaotic computation: only its status and order of magnitude reproduce
+KINDS = (VALUE, SOLVER, CHAOTIC)
+
+
 @dataclass(frozen=True)
 class Tolerance:
-    """A value drifts when ``|new - old| > atol + rtol |old|``."""
+    """A value drifts when ``|new - old| > atol + rtol |old|`` (plus the regression's multiple of the
+    spread measured when the baseline was written, ``study.regress``).
+
+    ``kind`` is ``VALUE``, ``SOLVER`` or ``CHAOTIC``. A ``SOLVER`` tolerance may give its absolute part per
+    case: ``of_case(row)`` (the metrics row: its ``dt``, peaks) replaces ``atol``. A ``CHAOTIC`` metric is
+    compared by order of magnitude: ``|log10 |new| - log10 |old|| <= decades`` (values both at or below
+    ``atol`` count as equal), never by value."""
 
     atol: float
     rtol: float = 0.0
+    kind: str = VALUE
+    of_case: Callable[[Mapping], float] | None = field(default=None, compare=False)
+    decades: float = 1.0
 
-    def allowed(self, old: float) -> float:
-        return self.atol + self.rtol * abs(old)
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown tolerance kind {self.kind!r}; known: {', '.join(KINDS)}")
+
+    def allowed(self, old: float, case: Mapping | None = None) -> float:
+        """The allowed |new - old| (declared part only) of a metric whose baseline value is ``old``."""
+        atol = self.atol
+        if self.of_case is not None and case is not None:
+            per_case = float(self.of_case(case))
+            atol = per_case if math.isfinite(per_case) else atol  # a case without the peaks it scales by
+        return atol + self.rtol * abs(old)
 
 
 def absolute(theta: float, omega: float, alpha: float = 0.0, tau: float = 0.0,
@@ -61,8 +93,13 @@ def absolute(theta: float, omega: float, alpha: float = 0.0, tau: float = 0.0,
 
 def relative(rtol: float, atol: float) -> dict[str, Tolerance]:
     """The same relative tolerance (with an absolute floor) for every metric."""
-    metrics = [m for ms in QUANTITY_METRICS.values() for m in ms] + list(COMMON_METRICS)
-    return {m: Tolerance(atol, rtol) for m in metrics}
+    return {m: Tolerance(atol, rtol) for m in ALL_METRICS}
+
+
+def chaotic(floor: float, decades: float = 1.0) -> dict[str, Tolerance]:
+    """Every metric of a chaotic computation: compared by order of magnitude (``decades``) only, values
+    at or below ``floor`` counting as equal."""
+    return {m: Tolerance(floor, kind=CHAOTIC, decades=decades) for m in ALL_METRICS}
 
 
 @dataclass(frozen=True)

@@ -94,7 +94,7 @@ from study.errors import SolverError
 from study.loop_closure import arm_accelerations, arm_rates, inverse_kinematics
 from study.params import E_Z, Robot
 from study.result import PipelineResult
-from study.spec import Accuracy, PipelineSpec, absolute, relative
+from study.spec import SOLVER, Accuracy, PipelineSpec, Tolerance, absolute
 from study.trajectory import Trajectory
 
 VARIANTS: dict[str, tuple[str, ...]] = {
@@ -1079,13 +1079,48 @@ def _accuracy(variant: dict) -> Accuracy:
 
 
 def _tolerances(variant: dict):
-    # Newton converged to a tolerance, not to roundoff: a decade below the stated accuracy. The raw
-    # rates' O(dt^2) error is deterministic: relative 1e-3.
+    # Newton converged to a tolerance, not to roundoff: a decade below the stated accuracy.
     # Torques (N m, and of the chain's peak): measured ~6e-8 N m and ~4e-9 of peak, reproducible to
     # ~1e-11 N m between Newton settings; a decade below the stated 1e-6 of peaks of order 10 N m.
     if variant["velocity"] == "projected":
         return absolute(theta=1e-9, omega=1e-7, alpha=1e-6, tau=1e-7, residual=1e-9)
-    return relative(1e-3, 1e-10)
+    return _raw_tolerances(Options())
+
+
+def _raw_tolerances(o: Options) -> dict[str, Tolerance]:
+    """velocity=raw: the rates, accelerations and multipliers are the integrator's own unknowns, where
+    Newton stopped, so they reproduce only to its stopping tolerance (another CPU's Eigen kernels take
+    another iteration path: measured 5e-5 rad/s^2 and 1.1e-4 N m between two machines). Newton stops at
+    eps = max(newton_absolute_tolerance, newton_relative_tolerance) on the position-level equations (m,
+    rad); generalized-alpha (Chung-Hulbert, beta and gamma of spectral_radius) moves a position error eps
+    to the accelerations by 1/(beta h^2) and to the rates by gamma/(beta h), h the case's dt; a torque
+    moves by the acceleration's error times the chain's effective inertia, bounded by peak_tau /
+    peak_alpha. The O(h^2) and O(h) errors of the raw rates themselves are deterministic: relative 1e-3."""
+    rho = o.spectral_radius
+    alpha_m, alpha_f = (2.0 * rho - 1.0) / (rho + 1.0), rho / (rho + 1.0)
+    gamma = 0.5 - alpha_m + alpha_f
+    beta = 0.25 * (1.0 - alpha_m + alpha_f) ** 2
+    eps = max(o.newton_absolute_tolerance, o.newton_relative_tolerance)
+
+    def rate(case):
+        return gamma * eps / (beta * case["dt"])
+
+    def acceleration(case):
+        return eps / (beta * case["dt"] ** 2)
+
+    def torque(case):
+        return acceleration(case) * case["peak_tau"] / case["peak_alpha"]
+
+    per_case = {
+        "max_abs_theta_error": lambda case: eps, "max_abs_omega_error": rate, "rms_omega_error": rate,
+        "rel_max_omega_error": lambda case: rate(case) / case["peak_omega"],
+        "max_abs_alpha_error": acceleration,
+        "rel_max_alpha_error": lambda case: acceleration(case) / case["peak_alpha"],
+        "max_abs_tau_error": torque, "rel_max_tau_error": lambda case: torque(case) / case["peak_tau"],
+        "max_platform_error": lambda case: eps, "max_platform_angle": lambda case: eps,
+        "max_residual": lambda case: eps,
+    }
+    return {m: Tolerance(eps, 1e-3, kind=SOLVER, of_case=f) for m, f in per_case.items()}
 
 
 SPEC = PipelineSpec(

@@ -13,7 +13,7 @@ from study.mbs import model as mbs
 from study.mbs.solver import POSITIONS, SOLVERS, Options, solve_trajectory, svd_rank
 from study.params import Robot
 from study.result import PipelineResult, variant_label
-from study.spec import QUANTITY_METRICS, Accuracy, PipelineSpec, Tolerance, absolute, relative
+from study.spec import QUANTITY_METRICS, Accuracy, PipelineSpec, Tolerance, absolute, chaotic, relative
 from study.trajectory import Trajectory
 
 NAME = "simplified"
@@ -344,6 +344,12 @@ def _tolerances(variant: dict):
     # Torques (exact variants): 1e-7 N m and 1e-7 relative, a decade below the stated 1e-6 of peak (the
     # measured error is ~3e-11 of peak); under rods=ignored the torque error is the rods' share (a few
     # % of peak, deterministic), compared relatively like the diagnostic variants.
+    # flarm=azimuth solver=lstsq: Gauss-Newton on an inconsistent system (the azimuth FLARM contradicts the
+    # loop) diverges on the cycle, chaotically: another OpenBLAS kernel moves its theta by 0.33 rad and its
+    # tau by 25 N m. Only its status and the order of its errors reproduce (values at or below the
+    # Newton's inconsistency threshold count as equal).
+    if variant["flarm"] == "azimuth" and variant["solver"] == "lstsq":
+        return chaotic(floor=Options().inconsistent_tol)
     if not is_exact(variant):
         return relative(1e-6, 1e-10)
     out = absolute(theta=1e-10, omega=1e-9, alpha=1e-8, tau=1e-7, residual=1e-10)
