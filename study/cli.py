@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import warnings
 
@@ -391,7 +392,11 @@ def cmd_regress(args) -> int:
     old = rg.read_table(baseline.metrics, "baseline")
     spread_path = baseline.root / rg.SPREAD_FILE
     spread = rg.read_table(spread_path, "baseline spread") if os.path.lexists(spread_path) else None
-    result = _baseline_sweep(args, args.out or str(ResultsDir().regress.root))
+    # the rerun's cache does not know the BLAS kernel: a rerun under another one gets its own folder
+    kernel = re.sub(r"[^A-Za-z0-9_]+", "_", os.environ.get("OPENBLAS_CORETYPE", "").strip())
+    default = ResultsDir().regress.root
+    default = default.with_name(f"{default.name}-{kernel.lower()}") if kernel else default
+    result = _baseline_sweep(args, args.out or str(default))
     comparison = rg.compare(read_metrics(SweepDir(result.out_dir).metrics), old, spread)
     if spread is None:
         print(f"note: no {spread_path}: the declared tolerances alone (make baseline measures the spread)")
