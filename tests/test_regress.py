@@ -9,13 +9,15 @@ import os
 import numpy as np
 import pytest
 
-from study import lumped_mass, presets, regress
-from study.cases import PipelineChoice, build_cases, line_paths
 from study.cli import main
+from study.experiments import design as presets
+from study.experiments import regress
+from study.experiments.cases import PipelineChoice, build_cases, line_paths
+from study.experiments.sweep import sweep
 from study.io import read_metrics, write_csv
 from study.paths import BASELINE
-from study.spec import CHAOTIC, SOLVER, Tolerance, chaotic
-from study.sweep import sweep
+from study.pipelines import lumped_mass
+from study.pipelines.spec import CHAOTIC, SOLVER, Tolerance, chaotic
 
 SHORT = dict(duration=0.02, dt=1e-3)
 
@@ -90,7 +92,7 @@ def test_chaotic_metrics_compare_by_order_of_magnitude(robot, tmp_path):
 def test_exudyn_raw_rates_are_compared_against_their_newton_tolerance():
     """velocity=raw: the allowed acceleration drift is eps / (beta h^2) from Exudyn's Options
     (eps = 1e-10, rho_inf = 0.9: beta = 0.277), independent of the value's size; projected: fixed 1e-6."""
-    from study.engines import exudyn_delta
+    from study.pipelines.exudyn import pipeline as exudyn_delta
 
     spec = exudyn_delta.SPEC
     raw = spec.tolerances(spec.resolve({"velocity": "raw"}))
