@@ -1,6 +1,8 @@
 """The committed-report check: every number of the committed report against the regenerated one, within
 the tolerance of its kind; timings and provenance excluded."""
 
+import json
+
 from study.cli import main
 from study.report.stale import compare_reports
 
@@ -36,3 +38,55 @@ def test_stale_command_exits_one_with_the_list(tmp_path, capsys):
     assert "1 stale numbers" in capsys.readouterr().out
     (tmp_path / "new.md").write_text(REPORT)
     assert main(args) == 0
+
+
+CHAOTIC_REPORT = """# Title
+## Figures
+**Figure 12.** deviation in percent of peak: simplified: 9.8e-04 / 3.1e-03 %; simplified flarm=azimuth solver=lstsq: 2.5e+02 / 1.6e+02 %; exudyn velocity=raw: 65 / 4.3 %.
+| simplified flarm=azimuth solver=lstsq | 1 | 96 | 1.59e-01 |
+| simplified | 1 | 96 | 1.59e-11 |
+"""
+LABELS = ("simplified flarm=azimuth solver=lstsq",)
+
+
+def test_numbers_of_a_chaotic_computation_compare_by_order_of_magnitude():
+    """After a chaotic label (to the next ';', or its table row) a factor 5 is current (0.7 decade), a
+    factor 20 is stale (1.3 decades); the same change elsewhere in the line is stale; counts stay exact."""
+    moved = CHAOTIC_REPORT.replace("2.5e+02", "1.2e+03").replace("1.59e-01", "4.1e-01")
+    assert compare_reports(CHAOTIC_REPORT, moved, LABELS) == []
+    assert compare_reports(CHAOTIC_REPORT, moved)  # without the declaration: by value
+    far = CHAOTIC_REPORT.replace("2.5e+02", "5.0e+03")
+    assert [s.why for s in compare_reports(CHAOTIC_REPORT, far, LABELS)] == [
+        "a chaotic number differs in order of magnitude"]
+    # the default variant's numbers on the same line are still compared by value
+    assert compare_reports(CHAOTIC_REPORT, CHAOTIC_REPORT.replace("3.1e-03", "6.2e-03"), LABELS)
+    assert compare_reports(CHAOTIC_REPORT, CHAOTIC_REPORT.replace("| 1 | 96 | 1.59e-01", "| 1 | 97 | 1.59e-01"),
+                           LABELS)
+
+
+def test_a_number_printed_with_few_digits_agrees_to_its_last_digit():
+    """4.3 -> 4.4 is one unit of the last printed digit (a rounding boundary crossed): current; 4.3 -> 4.5
+    is stale. Integers (65) stay exact."""
+    assert compare_reports(CHAOTIC_REPORT, CHAOTIC_REPORT.replace("4.3 %", "4.4 %")) == []
+    assert compare_reports(CHAOTIC_REPORT, CHAOTIC_REPORT.replace("4.3 %", "4.5 %"))
+    assert compare_reports(CHAOTIC_REPORT, CHAOTIC_REPORT.replace("65 /", "66 /"))
+
+
+def test_the_writers_sidecar_declares_the_chaotic_labels(tmp_path, capsys):
+    """write_reproducibility lists the azimuth/lstsq diagnostic (its spec declares it chaotic) and not the
+    exact pipeline; stale reads it beside the regenerated report."""
+    import pandas as pd
+
+    from study.report.writer import write_reproducibility
+
+    metrics = pd.DataFrame({"pipeline": ["simplified", "simplified"], "v_flarm": ["spin", "azimuth"],
+                            "v_solver": ["block", "lstsq"]})
+    sidecar = json.loads(write_reproducibility(metrics, tmp_path / "new.md").read_text())
+    assert "simplified flarm=azimuth solver=lstsq" in sidecar["chaotic_labels"]
+    assert "simplified" not in sidecar["chaotic_labels"] and sidecar["decades"] == 1.0
+    (tmp_path / "old.md").write_text(CHAOTIC_REPORT)
+    (tmp_path / "new.md").write_text(CHAOTIC_REPORT.replace("2.5e+02", "1.2e+03"))
+    args = ["stale", "--committed", str(tmp_path / "old.md"), "--now", str(tmp_path / "new.md")]
+    assert main(args) == 0
+    (tmp_path / "new.md").write_text(CHAOTIC_REPORT.replace("9.8e-04", "9.9e-03"))  # a tampered number
+    assert main(args) == 1

@@ -8,7 +8,13 @@ number replaced by a placeholder) must match, and each number must agree within 
   exact pipeline, 1e-11 rad/s and less): they move with the BLAS build and the iteration path, so they only
   need to stay below the bound together (both under it);
 - every other number is printed to three significant digits (``fmt``) or fewer: it must agree to
-  ``RELATIVE`` (half a unit of the third digit plus the rounding of a value that crossed a digit boundary);
+  ``RELATIVE`` (half a unit of the third digit plus the rounding of a value that crossed a digit boundary),
+  or to one unit of its last printed digit when it is printed with fewer digits (``2.5e+02``, ``4.3``: a
+  rounding-level change that crosses a rounding boundary moves that digit by one);
+- numbers that come from a computation its pipeline's spec declares chaotic (the report writer lists
+  those pipelines' labels in ``report.reproducibility.json`` beside ``report.md``; in a line, the numbers
+  after such a label up to the next ``;``, or the whole table row the label heads) reproduce only in order
+  of magnitude: they agree when ``|log10 |x| - log10 |y|| <= decades`` (the sidecar's);
 - integers (counts of cases, paths, samples) must agree exactly.
 
 Excluded, because they are not results of the study: the provenance section (dates, commits, package
@@ -17,6 +23,7 @@ versions, code fingerprints) and every line that quotes a time (bench timings, u
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from dataclasses import dataclass
@@ -29,6 +36,8 @@ RELATIVE = 1e-2
 #: Lines that quote a time or a machine fact are not compared.
 TIMING = re.compile(r"(us/sample|\bus\b|µs|seconds|\bs left\b|ratio|bench|x bare|cost)", re.IGNORECASE)
 EXCLUDED_SECTIONS = ("## Provenance",)
+#: The report writer's sidecar, beside report.md (``study.report.writer.write_reproducibility``).
+SIDECAR_SUFFIX = ".reproducibility.json"
 
 
 @dataclass(frozen=True)
@@ -54,7 +63,15 @@ def _lines(text: str) -> list[tuple[int, str]]:
     return out
 
 
-def _agree(a: str, b: str) -> bool:
+def _last_digit(text: str) -> float:
+    """One unit of the last printed digit of a decimal number's text (``2.5e+02`` -> 10, ``0.41`` -> 0.01)."""
+    mantissa, _, exponent = text.lower().partition("e")
+    decimals = len(mantissa.partition(".")[2])
+    return 10.0 ** (int(exponent or 0) - decimals)
+
+
+def _agree(a: str, b: str, chaotic: float | None = None) -> bool:
+    """Do two printed numbers agree? ``chaotic``: the decades a chaotic number may move (None: not one)."""
     if re.fullmatch(r"[-+]?\d+", a) and re.fullmatch(r"[-+]?\d+", b):
         return int(a) == int(b)
     x, y = float(a), float(b)
@@ -62,11 +79,30 @@ def _agree(a: str, b: str) -> bool:
         return a == b
     if abs(x) < ROUNDOFF_BELOW and abs(y) < ROUNDOFF_BELOW:
         return True
-    return abs(x - y) <= RELATIVE * max(abs(x), abs(y))
+    if chaotic is not None:
+        floor = ROUNDOFF_BELOW
+        return abs(math.log10(max(abs(x), floor)) - math.log10(max(abs(y), floor))) <= chaotic
+    # (1 + 1e-9): the decimal unit itself, not its binary rounding (4.4 - 4.3 > 0.1 in floats)
+    return abs(x - y) <= max(RELATIVE * max(abs(x), abs(y)), (1 + 1e-9) * max(_last_digit(a), _last_digit(b)))
 
 
-def compare_reports(committed: str, regenerated: str) -> list[Stale]:
-    """Every stale number (or line) of ``committed`` against ``regenerated``; empty when current."""
+def _chaotic_spans(line: str, labels: tuple[str, ...]) -> list[tuple[int, int]]:
+    """Where the numbers of chaotic computations are in ``line``: after each label up to the next ``;``
+    (or the end of the line), or the whole row of a table the label heads."""
+    spans = []
+    for label in labels:
+        if line.startswith(f"| {label} |") or line.startswith(f"| `{label}` |"):
+            return [(0, len(line))]
+        for match in re.finditer(re.escape(label) + r"(?![\w=,])", line):
+            end = line.find(";", match.end())
+            spans.append((match.end(), len(line) if end < 0 else end))
+    return spans
+
+
+def compare_reports(committed: str, regenerated: str, chaotic_labels: tuple[str, ...] = (),
+                    decades: float = 1.0) -> list[Stale]:
+    """Every stale number (or line) of ``committed`` against ``regenerated``; empty when current.
+    ``chaotic_labels``: the labels whose numbers reproduce in order of magnitude only (``decades``)."""
     old, new = _lines(committed), _lines(regenerated)
     stale = []
     if len(old) != len(new):
@@ -75,11 +111,29 @@ def compare_reports(committed: str, regenerated: str) -> list[Stale]:
         if NUMBER.sub("#", a) != NUMBER.sub("#", b):
             stale.append(Stale(number, a[:120], b[:120], "the text differs"))
             continue
-        for x, y in zip(NUMBER.findall(a), NUMBER.findall(b)):
-            if not _agree(x, y):
-                stale.append(Stale(number, x, y, "a number differs"))
+        spans = _chaotic_spans(b, chaotic_labels)
+        for x, match in zip(NUMBER.findall(a), NUMBER.finditer(b)):
+            chaotic = decades if any(lo <= match.start() < hi for lo, hi in spans) else None
+            if not _agree(x, match.group(), chaotic):
+                stale.append(Stale(number, x, match.group(),
+                                   "a chaotic number differs in order of magnitude" if chaotic is not None
+                                   else "a number differs"))
     return stale
 
 
+def read_sidecar(report: Path) -> dict:
+    """The writer's declaration beside ``report`` ({} when there is none: every number by value)."""
+    path = Path(report).with_name(Path(report).stem + SIDECAR_SUFFIX)
+    if not path.exists():
+        return {}
+    from study.io import read_bounded_text
+
+    return json.loads(read_bounded_text(path, "report sidecar", 1 << 20))
+
+
 def check_files(committed: Path, regenerated: Path) -> list[Stale]:
-    return compare_reports(Path(committed).read_text(), Path(regenerated).read_text())
+    """The committed report against the regenerated one, under the regenerated report's sidecar (the
+    declaration of the code that wrote it)."""
+    sidecar = read_sidecar(regenerated)
+    return compare_reports(Path(committed).read_text(), Path(regenerated).read_text(),
+                           tuple(sidecar.get("chaotic_labels", ())), float(sidecar.get("decades", 1.0)))

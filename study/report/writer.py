@@ -578,7 +578,36 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
               f"{data.manifest.get('code_fingerprints')}, date {data.manifest['provenance']['date']})."]
     with atomic_path(out.report) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
+    write_reproducibility(metrics, out.report)
     return out.report
+
+
+def write_reproducibility(metrics: pd.DataFrame, report: Path) -> Path:
+    """``report.reproducibility.json`` beside ``report``: the labels (as the report prints them, and as
+    choices ``pipeline:key=value,...``) of the variants whose spec declares every metric chaotic
+    (``study.pipelines.spec.CHAOTIC``); ``delta-study stale`` compares their numbers by order of magnitude,
+    within the largest ``decades`` they declare."""
+    from study.experiments.cases import variant_columns
+    from study.pipelines.spec import CHAOTIC
+
+    labels, decades = [], 1.0
+    v_cols = variant_columns(metrics.columns)
+    for _, row in metrics.drop_duplicates(["pipeline", *v_cols]).iterrows():
+        spec = get_spec(row["pipeline"])
+        variant = spec.resolve({c[len("v_"):]: row[c] for c in v_cols if isinstance(row[c], str) and row[c]})
+        tolerances = spec.tolerances(variant)
+        if tolerances and all(t.kind == CHAOTIC for t in tolerances.values()):
+            changed = {k: v for k, v in variant.items() if v != spec.defaults().get(k)}
+            labels += [spec.short_label(variant), f"{spec.name}:" + ",".join(f"{k}={v}" for k, v in sorted(changed.items())),
+                       ",".join(f"{k}={v}" for k, v in sorted(changed.items()))]
+            decades = max([decades, *(t.decades for t in tolerances.values())])
+    target = Path(report).with_name(Path(report).stem + ".reproducibility.json")
+    with atomic_path(target) as tmp:
+        tmp.write_text(json.dumps({"chaotic_labels": sorted(set(labels), key=len, reverse=True),
+                                   "decades": decades,
+                                   "why": "numbers of computations their pipeline's spec declares chaotic "
+                                          "reproduce only in order of magnitude (delta-study stale)"}, indent=2) + "\n")
+    return target
 
 
 def _answer(d: StudyData) -> list[str]:
