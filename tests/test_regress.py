@@ -71,17 +71,17 @@ def test_tolerance_kinds():
 
 
 def test_chaotic_metrics_compare_by_order_of_magnitude(robot, tmp_path):
-    """The azimuth/lstsq diagnostic is declared chaotic: a factor 5 passes (0.7 decades < 1), a factor 20
-    fails (1.3 decades); a status change fails whatever the values."""
+    """The azimuth/lstsq diagnostic is declared chaotic within 2 decades: a factor 50 passes (1.7
+    decades), a factor 200 fails (2.3 decades); a status change fails whatever the values."""
     sweep(lc_cases([0.0], "simplified:flarm=azimuth,solver=lstsq"), robot, tmp_path, progress=False)
     base = read_metrics(tmp_path / "metrics.csv")
     assert regress.compare(base.copy(), base).ok
     metric = "max_abs_theta_error"
     base.loc[:, metric] = base[metric].clip(lower=1e-6)  # above the floor (1e-9) so that ratios count
     moved = base.copy()
-    moved[metric] = base[metric] * 5.0
+    moved[metric] = base[metric] * 50.0
     assert regress.compare(moved, base).ok
-    moved[metric] = base[metric] * 20.0
+    moved[metric] = base[metric] * 200.0
     drifted = regress.compare(moved, base).drifted
     assert len(drifted) == 3 and set(drifted.kind) == {CHAOTIC}
     status = base.copy()

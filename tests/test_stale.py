@@ -83,7 +83,12 @@ def test_the_writers_sidecar_declares_the_chaotic_labels(tmp_path, capsys):
                             "v_solver": ["block", "lstsq"]})
     sidecar = json.loads(write_reproducibility(metrics, tmp_path / "new.md").read_text())
     assert "simplified flarm=azimuth solver=lstsq" in sidecar["chaotic_labels"]
-    assert "simplified" not in sidecar["chaotic_labels"] and sidecar["decades"] == 1.0
+    from study.pipelines import get_spec
+
+    spec = get_spec("simplified")
+    declared = spec.tolerances(spec.resolve({"flarm": "azimuth", "solver": "lstsq"}))
+    assert "simplified" not in sidecar["chaotic_labels"]
+    assert sidecar["decades"] == max(t.decades for t in declared.values())
     (tmp_path / "old.md").write_text(CHAOTIC_REPORT)
     (tmp_path / "new.md").write_text(CHAOTIC_REPORT.replace("2.5e+02", "1.2e+03"))
     args = ["stale", "--committed", str(tmp_path / "old.md"), "--now", str(tmp_path / "new.md")]

@@ -347,9 +347,10 @@ def _tolerances(variant: dict):
     # flarm=azimuth solver=lstsq: Gauss-Newton on an inconsistent system (the azimuth FLARM contradicts the
     # loop) diverges on the cycle, chaotically: another OpenBLAS kernel moves its theta by 0.33 rad and its
     # tau by 25 N m. Only its status and the order of its errors reproduce (values at or below the
-    # Newton's inconsistency threshold count as equal).
+    # Newton's inconsistency threshold count as equal): two decades, as its platform angle (the platform
+    # spins freely once it diverges) measured 556 rad on one machine and 15320 rad on another (1.44).
     if variant["flarm"] == "azimuth" and variant["solver"] == "lstsq":
-        return chaotic(floor=Options().inconsistent_tol)
+        return chaotic(floor=Options().inconsistent_tol, decades=2.0)
     if not is_exact(variant):
         return relative(1e-6, 1e-10)
     out = absolute(theta=1e-10, omega=1e-9, alpha=1e-8, tau=1e-7, residual=1e-10)
