@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from study.pipelines.mujoco import mjcf
+from study.pipelines.mujoco import arms, rig
 from study.pipelines.mujoco import pipeline as md
 from study.errors import ParameterError, SolverError, UnreachableError
 from study.delta.kinematics import arm_rates, check_reachable, inverse_kinematics
@@ -43,9 +44,9 @@ def test_rig_loads_and_qpos0_is_the_assembled_home_pose():
 def test_sites_sit_on_the_paper_geometry_at_a_closed_pose(robot):
     # Independent of the pipeline read-out: after assembly at some P, the MJCF's joint sites must be
     # the points b_ij, c_ij of study.delta.robot for the loop-closure theta (1e-9 m: assembly to 1e-12 m).
-    delta = md.build(robot)
+    delta = rig.build(robot)
     P = robot.home + np.array([0.05, -0.08, 0.12])
-    md.assemble(delta, P, np.zeros(3), md.Options())
+    rig.assemble(delta, P, np.zeros(3), md.Options())
     mujoco.mj_kinematics(delta.model, delta.data)
     theta = inverse_kinematics(robot, P)
     b, c = robot.upper_joints(theta), robot.lower_joints(P)
@@ -253,8 +254,8 @@ def test_generated_mjcf_compiles_for_random_valid_geometries(robot):
         except ParameterError:
             continue
         for rods in (True, False):
-            for model in (md.build(candidate, rods=rods).model,
-                          md.build_arms(candidate, rods=rods, feedforward=False).model):
+            for model in (rig.build(candidate, rods=rods).model,
+                          arms.build_arms(candidate, rods=rods, feedforward=False).model):
                 # Every moving body's principal inertias satisfy the triangle inequality strictly.
                 A, B, C = np.sort(model.body_inertia[1:], axis=1).T
                 assert np.all(A + B > C)
@@ -266,7 +267,7 @@ def test_generated_mjcf_compiles_for_random_valid_geometries(robot):
 def test_an_engine_refusal_is_a_one_line_solver_error(robot):
     settings = dataclasses.replace(mjcf.ModelSettings(), arm_mass=-1.0)
     with pytest.raises(SolverError, match="MuJoCo refused the generated MJCF") as info:
-        md.build(robot, options=md.Options(model=settings))
+        rig.build(robot, options=md.Options(model=settings))
     assert "\n" not in str(info.value)
 
 
@@ -323,18 +324,18 @@ def test_inverse_dynamics_without_rods_is_the_reference_without_rods(robot):
 def test_constraint_bias_is_the_derivative_of_the_constraint_velocity(robot):
     """d(efc_J)/dt qvel from mj_jacDot against a central difference of efc_J(q(s)) qvel along
     q(s) = q + s qvel (h = 1e-6 s: truncation h^2 ~ 1e-12, roundoff 1e-16 / h ~ 1e-10 of the values)."""
-    delta = md.build_arms(robot, feedforward=False)
+    delta = arms.build_arms(robot, feedforward=False)
     m, d = delta.model, delta.data
     rng = np.random.default_rng(12)
-    state = md.assemble_arms(delta, np.array([0.3, -0.2, 0.1]), rng.normal(size=3), np.zeros(3), md.Options())
+    state = arms.assemble_arms(delta, np.array([0.3, -0.2, 0.1]), rng.normal(size=3), np.zeros(3), md.Options())
     qpos, qvel = d.qpos.copy(), d.qvel.copy()
-    bias = md.constraint_bias(delta)
+    bias = arms.constraint_bias(delta)
     h = 1e-6
     rates = []
     for sign in (1.0, -1.0):
         d.qpos[:] = qpos
         mujoco.mj_integratePos(m, d.qpos, qvel, sign * h)
-        _, C_q = md._arm_residual(delta)
+        _, C_q = arms._arm_residual(delta)
         rates.append(C_q @ qvel)
     assert np.allclose(bias, (rates[0] - rates[1]) / (2 * h), rtol=0, atol=1e-7 * np.max(np.abs(bias)))
     assert state.rank == 30

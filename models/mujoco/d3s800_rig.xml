@@ -160,7 +160,7 @@
   </equality>
 
   <!-- The platform drive: force = gain act (gain the platform's mass), d act/dt = ctrl, so the force is linear in time over a step;
-       the pipeline sets act and ctrl per sample (study.pipelines.mujoco.pipeline). -->
+       the pipeline sets act and ctrl per sample (study.pipelines.mujoco.rig). -->
   <actuator>
     <general name="drive_x" joint="platform_x" dyntype="integrator" gainprm="10000000"/>
     <general name="drive_y" joint="platform_y" dyntype="integrator" gainprm="10000000"/>

@@ -88,7 +88,7 @@ class ModelSettings:
         hard (the regularizer R = (1 - d)/d A_ii, so 1e-4 of the constraint's own inertia).
     arm_mass, forearm_mass, rod_mass, platform_mass : float
         Body masses (kg). The platform is heavy so that the chains' reactions barely disturb the driven
-        motion (it is pushed along the path by a feed-forward force, see ``study.pipelines.mujoco.pipeline``).
+        motion (it is pushed along the path by a feed-forward force, see ``study.pipelines.mujoco.rig``).
     tube_radius : float
         Wall radius of the thin-walled tubes whose inertia the arms, forearms and rods carry (m).
     platform_thickness : float
@@ -441,7 +441,7 @@ def robot_xml(robot: Robot, rods: bool = True, settings: ModelSettings = ModelSe
                "theta). -->")
         if feedforward:
             w.line("<!-- feedforward{i}: torque = act, d act/dt = ctrl, linear in time over a step "
-                   "(study.pipelines.mujoco.pipeline). -->")
+                   "(study.pipelines.mujoco.arms). -->")
         w.open("<actuator>")
         for c in (1, 2, 3):
             if feedforward:
@@ -468,7 +468,7 @@ def robot_xml(robot: Robot, rods: bool = True, settings: ModelSettings = ModelSe
     else:
         w.line("<!-- The platform drive: force = gain act (gain the platform's mass), d act/dt = ctrl, so the force is linear in time over a "
                "step;")
-        w.line("     the pipeline sets act and ctrl per sample (study.pipelines.mujoco.pipeline). -->")
+        w.line("     the pipeline sets act and ctrl per sample (study.pipelines.mujoco.rig). -->")
         w.open("<actuator>")
         for axis in "xyz":
             # gain = the platform's mass: act is the commanded acceleration (m/s^2) and ctrl its rate, both

@@ -1,0 +1,65 @@
+"""Every setting of pipeline ``mujoco`` in one options object (both drives read it)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from study.pipelines.mujoco.mjcf import ModelSettings
+
+
+@dataclass(frozen=True)
+class Options:
+    """Every setting of the pipeline (written into ``PipelineResult.options``).
+
+    Attributes
+    ----------
+    max_timestep : float
+        Longest MuJoCo step (s): each trajectory sample interval dt is split into
+        substeps = ceil(dt / max_timestep) equal steps (native method).
+    timeconst_steps : float
+        Connect softness: solref timeconst = timeconst_steps * timestep (MuJoCo's floor is 2; 4 is the
+        measured best, see ``ModelSettings.solref``); the dampratio is kept from ``model.solref``.
+    model : ModelSettings
+        Solver, softness and inertia written into the MJCF (``timestep`` and the solref timeconst there
+        are replaced from the two settings above).
+    assembly_tolerance : float
+        Gauss-Newton stops when the largest |efc_pos| is below this (m): the initial state of
+        ``native`` and every sample of ``projected``.
+    assembly_max_iterations : int
+        SolverError beyond this many Gauss-Newton iterations.
+    rank_tolerance : float
+        Singular values of the dependent Jacobian below rank_tolerance * s_max count as zero (rank, and
+        the least-squares cut-off; also in the accuracy indicator).
+    angle_accuracy : float
+        The promise of ``status == "ok"`` for theta (rad): the issue's acceptance threshold 1e-5 rad.
+    rate_accuracy : float
+        The promise for omega, as a fraction of the chain's peak |omega| (issue 16: 1e-3).
+    torque_accuracy : float
+        drive=arms: the promise for tau, as a fraction of the chain's peak |tau| (issue 12: 1e-3).
+    tracking_kp, tracking_kv : float
+        drive=arms, method=native: the servo correcting the tracking simulation (N m/rad, N m s/rad). The
+        feed-forward carries the motion; the servo only holds the soft-constraint drift, so it is weak:
+        its torque is part of tau (measured: stiffer servos fight the linearly interpolated setpoint and
+        add to the torque error, models/mujoco/README.md).
+    inverse_residual_tolerance : float
+        drive=arms: largest share of the motion's generalized force the reactions may leave unexplained
+        (``inverse_torques``; measured 5e-14 with rods, 5e-12 without) before the status is ``inaccurate``.
+    """
+
+    max_timestep: float = 1e-3
+    timeconst_steps: float = 4.0
+    model: ModelSettings = field(default_factory=ModelSettings)
+    assembly_tolerance: float = 1e-12
+    assembly_max_iterations: int = 20
+    rank_tolerance: float = 1e-9
+    angle_accuracy: float = 1e-5
+    rate_accuracy: float = 1e-3
+    torque_accuracy: float = 1e-3
+    tracking_kp: float = 50.0
+    tracking_kv: float = 1.0
+    inverse_residual_tolerance: float = 1e-9
+
+    def to_dict(self) -> dict:
+        out = {k: v for k, v in asdict(self).items() if k != "model"}
+        out["model"] = self.model.to_dict()
+        return out
