@@ -303,7 +303,11 @@ def test_branch_is_continuous_through_the_base_plane(robot):
     t = np.linspace(0.0, 0.2, n)  # 1 m/s upward
     v = np.tile([0.0, 0.0, 1.0], (n, 1))
     path = Trajectory(t, P, v, np.zeros_like(P))
-    lc.check_reachable(robot, path, cond_flag=np.inf)
+    # Above the base plane the robot library calls it unreachable, so every command refuses the path; the
+    # closed form itself stays on one continuous root through z = 0 (run without the check).
+    from study.errors import UnreachableError
+    with pytest.raises(UnreachableError, match="above the base plane"):
+        lc.check_reachable(robot, path, cond_flag=np.inf)
     result = loop_closure_pipeline.run(robot, path, {})
     step = np.abs(np.diff(result.theta, axis=0))
     # Consecutive samples move by the rates times dt (to first order; 1 % for the curvature over 0.5 ms).

@@ -14,7 +14,7 @@ from study.errors import ParameterError, SolverError, UnreachableError
 from study.delta.kinematics import arm_rates, check_reachable, inverse_kinematics
 from study.delta.robot import LENGTH_KEYS
 from study.pipelines import describe_pipeline, run_pipeline
-from study.delta.trajectory import Trajectory, direction, straight_line
+from study.delta.trajectory import PathSpec, Trajectory, direction, straight_line
 from paper_values import OMEGA_0, OMEGA_0_ATOL
 from reference_paths import cycloidal_line
 
@@ -158,13 +158,103 @@ def test_native_follows_a_rest_to_rest_line_and_its_qacc_is_the_arm_acceleration
     assert np.all(np.max(np.abs(result.alpha - alpha), axis=0) < 1e-3 * np.max(np.abs(alpha), axis=0))
 
 
-def test_projected_alpha_is_the_difference_of_its_rates(robot):
+def test_projected_alpha_is_the_exact_acceleration(robot):
+    # projected's alpha solves efc_J qacc = -d(efc_J)/dt qvel (mj_jacDot), not a difference of its rates.
     trajectory, _, _, alpha = cycloidal_line(robot, 45, 45)
     result = md.run(robot, trajectory, {"method": "projected", "rods": "true"})
-    assert "central differences" in result.message and result.status == "ok"
-    # Second-order differences at 1 ms: h^2 |alpha''| / 6 with |alpha''| ~ (2 pi / T)^2 |alpha| ~ 2e4 rad/s^4
-    # gives ~4e-3 rad/s^2, one-sided at the ends ~2x that: 2e-2 rad/s^2 bounds it (peak alpha ~50).
-    assert np.max(np.abs(result.alpha - alpha)) < 2e-2
+    assert "mj_jacDot" in result.message and result.status == "ok"
+    # The reference differences the closed-form rates at 1e-6 s: truncation h^2 |alpha''| / 6 ~ 1e-9 and
+    # roundoff 1e-16 |omega| / h ~ 1e-10 rad/s^2; MuJoCo's solve adds roundoff x cond (~1e-13 of the peak
+    # ~50 rad/s^2). 1e-7 rad/s^2 is 2e-9 of the peak (the central differences it replaced were 4e-3 off).
+    assert np.max(np.abs(result.alpha - alpha)) < 1e-7
+
+
+def _projected_against_reference(robot, variant, **path):
+    trajectory = PathSpec(**path).trajectory(robot)
+    reference = run_pipeline("loop-closure", robot, trajectory)
+    return run_pipeline("mujoco", robot, trajectory, variant), reference
+
+
+def _rel(result, reference, quantity):
+    ours, ref = getattr(result, quantity), getattr(reference, quantity)
+    return float(np.max(np.max(np.abs(ours - ref), axis=0) / np.max(np.abs(ref), axis=0)))
+
+
+@pytest.mark.parametrize("path", [dict(law="trapezoid", distance=0.1, duration=0.1),
+                                  dict(law="cycloidal", distance=0.01, duration=0.05, dt=0.005)])
+def test_projected_alpha_on_short_rest_to_rest_lines(robot, path):
+    # Regression: the central-difference alpha said ok at 33 % (trapezoid: its acceleration jumps) and 6.5 %
+    # (5 ms samples) of the peak |alpha|, against a promise of 1e-3.
+    result, reference = _projected_against_reference(robot, {"method": "projected"}, **path)
+    assert result.status == "ok"
+    # exact kinematics: roundoff x cond (2.7 here), measured 1e-14 to 2e-14 of the peak
+    assert _rel(result, reference, "alpha") < 1e-9
+
+
+START_NEAR_FLAG = (0.20120685965904925, 0.2012068596590492, -0.5606933148605707)
+
+
+def test_projected_stays_on_the_path_branch_far_from_home(robot):
+    # Regression: Gauss-Newton from home straight to this start (cond 29.9) converged with chain 1 on its
+    # other branch (theta -2.101 against -1.693 rad) and said ok; the continuation from home keeps the
+    # branch, and MuJoCo's own pose is checked against the elbow-out rule at every sample.
+    result, reference = _projected_against_reference(robot, {"method": "projected"}, law="cycloidal", plan=45,
+                                                     elevation=45, distance=0.01, duration=0.05,
+                                                     start=START_NEAR_FLAG)
+    assert result.status == "ok"
+    # exact kinematics at cond 30: roundoff x cond^2 ~ 1e-13 rad (measured 1.3e-12)
+    assert np.max(np.abs(result.theta - reference.theta)) < 1e-10
+
+
+def test_the_branch_check_flags_mujoco_pose_on_the_other_branch(robot, monkeypatch):
+    # Without the continuation (assembly straight from home) the same path lands on the other branch:
+    # the status must say so, from MuJoCo's own pose.
+    monkeypatch.setattr(rig, "approach", lambda delta, position, options: None)
+    result, _ = _projected_against_reference(robot, {"method": "projected"}, law="cycloidal", plan=45,
+                                             elevation=45, distance=0.01, duration=0.05, start=START_NEAR_FLAG)
+    assert result.status == "inaccurate" and "other arm branch" in result.message
+
+
+FAR_START = (0.0, 0.8551320911846313, -0.845242784632898)
+
+
+def test_arms_assemble_the_path_pose_far_from_home(robot):
+    # Regression: the assembly from home put the platform at (0, -0.208, +0.579) instead of the path's
+    # (0, 0.855, -0.845) and said ok with a torque error of 3.9 x the peak.
+    result, reference = _projected_against_reference(robot, {"method": "projected", "drive": "arms"},
+                                                     law="cycloidal", plan=90, elevation=0, distance=0.01,
+                                                     duration=0.05, start=FAR_START)
+    assert result.status == "ok"
+    # MuJoCo's assembly to 1e-12 m at cond 15: platform within 1e-10 m, torques roundoff (measured 1e-11)
+    assert np.max(np.abs(result.platform - reference.platform)) < 1e-10
+    assert _rel(result, reference, "tau") < 1e-9
+
+
+def test_the_pose_check_flags_an_arm_assembly_off_the_path(robot, monkeypatch):
+    monkeypatch.setattr(arms, "approach_arms", lambda delta, theta, options: None)
+    result, _ = _projected_against_reference(robot, {"method": "projected", "drive": "arms"}, law="cycloidal",
+                                             plan=90, elevation=0, distance=0.01, duration=0.05, start=FAR_START)
+    assert result.status == "inaccurate"
+    assert "other arm branch" in result.message or "from the path's P" in result.message
+
+
+def test_arms_assemble_where_gauss_newton_from_home_did_not_converge(robot):
+    # Regression: "loop closure did not converge ... gap 0.198 m" on this reachable start (cond < 30).
+    result, reference = _projected_against_reference(
+        robot, {"method": "projected", "drive": "arms"}, law="cycloidal", plan=0, elevation=0, distance=0.01,
+        duration=0.05, start=(0.36110226304275916, 0.4522721533702563, -0.977725721633434))
+    assert result.status == "ok"
+    assert np.max(np.abs(result.platform - reference.platform)) < 1e-10
+    assert _rel(result, reference, "tau") < 1e-9
+
+
+def test_arms_tracking_checks_its_alpha(robot):
+    # Regression: the tracking simulation said ok at 5.2 x its alpha promise (1e-3 of the peak) on the
+    # paper's line cut to 0.05 s (its peak |alpha| is small: the constant law); alpha now counts.
+    result, reference = _projected_against_reference(robot, {"method": "native", "drive": "arms"}, duration=0.05)
+    rel_alpha = _rel(result, reference, "alpha")
+    assert rel_alpha > 1e-3  # the case is what the regression is about
+    assert result.status == "inaccurate" and "acceleration" in result.message
 
 
 # ---- honest status (issue 16) ----
@@ -274,7 +364,6 @@ def test_an_engine_refusal_is_a_one_line_solver_error(robot):
 # ---- drive=arms: the robot with its masses, torques from MuJoCo's own dynamics (issue 12) ----
 
 from study.pipelines.loop_closure import run as loop_closure_run  # noqa: E402
-from study.delta.trajectory import PathSpec  # noqa: E402
 
 ARMS = {"method": "projected", "rods": "true", "drive": "arms"}
 

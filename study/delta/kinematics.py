@@ -332,6 +332,63 @@ def conditioning(robot: Robot, P: np.ndarray, theta: np.ndarray):
     return cond, serial, parallel
 
 
+#: Reasons a point is unreachable (``reachability``), in the order they are tested.
+UNREACHABLE_REASONS = ("", "cannot reach it", "is at a singular pose (forearm along arm motion)",
+                       "is above the base plane (z >= 0)",
+                       "is in the other assembly mode (det[d_1 d_2 d_3] of the forearms has not its sign at home)")
+
+
+def _home_mode(robot: Robot) -> float:
+    """Sign of det[d_1 d_2 d_3] at home (the working assembly mode)."""
+    home = robot.home
+    return float(np.sign(np.linalg.det(forearm_vectors(robot, home, inverse_kinematics(robot, home)))))
+
+
+def reachability(robot: Robot, P: np.ndarray):
+    """The one rule of what the platform centre can reach, per point (the robot library's workspace and
+    every command's refusal use it).
+
+    Reachable: every chain closes its loop (D > 0, theta finite), no chain is at an inverse singularity
+    (|d . db/dtheta| >= ``SINGULAR_TOLERANCE`` L Lf), the point is below the base plane (z < 0, where the
+    elbow-out branch is the working one), and the platform is in the working assembly mode: det[d_1 d_2
+    d_3] of the three forearm vectors has the sign it has at home (it vanishes where the forearms are
+    coplanar, the direct singularity).
+
+    Parameters
+    ----------
+    P : array_like, shape (..., 3)
+
+    Returns
+    -------
+    reason : ndarray of int, shape (...)
+        0 where reachable, else the index into ``UNREACHABLE_REASONS`` of the first criterion that fails.
+    chain : ndarray of int, shape (...)
+        The chain (1..3) a per-chain reason names (1 for the others).
+    theta : ndarray, shape (..., 3)
+        The elbow-out arm angles (NaN where a chain cannot reach).
+    J_theta : ndarray, shape (..., 3)
+        d . db/dtheta per chain.
+    """
+    P = np.asarray(P, dtype=float)
+    with np.errstate(all="ignore"):
+        D = discriminant(robot, P)
+        theta = inverse_kinematics(robot, P)
+        J_theta, d = arm_rate_jacobian(robot, P, theta)
+        far = ~np.isfinite(D) | (D <= 0.0) | ~np.isfinite(theta)
+        singular = ~far & ~(np.abs(J_theta) >= SINGULAR_TOLERANCE * robot.L * robot.Lf)
+        finite = np.all(np.isfinite(d), axis=(-2, -1))
+        det = np.linalg.det(np.where(finite[..., None, None], d, 0.0))
+        mode = np.sign(det) == _home_mode(robot)
+    chain_bad = far | singular
+    reason = np.zeros(P.shape[:-1], dtype=int)
+    first = np.argmax(chain_bad, axis=-1)
+    reason = np.where(np.take_along_axis(far, first[..., None], -1)[..., 0] & chain_bad.any(axis=-1), 1,
+                      np.where(chain_bad.any(axis=-1), 2, 0))
+    reason = np.where((reason == 0) & ~(P[..., 2] < 0.0), 3, reason)
+    reason = np.where((reason == 0) & ~mode, 4, reason)
+    return reason, first + 1, theta, J_theta
+
+
 def _check_between_samples(robot: Robot, trajectory: Trajectory) -> None:
     """Refuse a path that leaves the workspace between two reachable samples (and would change branch).
 
@@ -356,8 +413,9 @@ def check_reachable(robot: Robot, trajectory: Trajectory, cond_limit: float | No
                     cond_flag: float | None = None) -> PathConditioning:
     """Refuse a trajectory that leaves the workspace or is too ill-conditioned; else its conditioning.
 
-    Raises UnreachableError naming the first sample (t, P, chain) where a chain cannot close its loop,
-    where the velocity Jacobian becomes singular (``SINGULAR_TOLERANCE``), between two samples where the
+    Raises UnreachableError naming the first sample (t, P, chain) that ``reachability`` refuses (a chain
+    cannot close its loop, the velocity Jacobian is singular, the point is above the base plane or in the
+    other assembly mode: the robot library's workspace rule), between two samples where the
     path's interpolated midpoint is unreachable (a branch change), or where the condition number
     of the velocity problem exceeds ``cond_limit`` (default ``COND_LIMIT``).
 
@@ -371,19 +429,14 @@ def check_reachable(robot: Robot, trajectory: Trajectory, cond_limit: float | No
     cond_flag = COND_FLAG if cond_flag is None else float(cond_flag)
     P = trajectory.position
     t = trajectory.t
-    # Non-finite or absurdly large positions must give a one-line refusal, not RuntimeWarnings.
-    with np.errstate(all="ignore"):
-        D = discriminant(robot, P)
-        theta = inverse_kinematics(robot, P)
-        J_theta, _ = arm_rate_jacobian(robot, P, theta)
-        far = ~np.isfinite(D) | (D <= 0.0) | ~np.isfinite(theta)
-        bad = far | ~(np.abs(J_theta) >= SINGULAR_TOLERANCE * robot.L * robot.Lf)
-    if bad.any():
-        k, i = np.argwhere(bad)[0]
+    # Non-finite or absurdly large positions give a one-line refusal, not RuntimeWarnings (reachability).
+    reason, chain, theta, _ = reachability(robot, P)
+    if reason.any():
+        k = int(np.argmax(reason > 0))
         point = format_point(P[k])
-        why = "cannot reach it" if far[k, i] else "is at a singular pose (forearm along arm motion)"
-        raise UnreachableError(
-            f"path leaves the workspace at t = {t[k]:.4f} s, P = ({point}) m: chain {i + 1} {why}")
+        where = f"chain {chain[k]} " if reason[k] in (1, 2) else "the platform "
+        raise UnreachableError(f"path leaves the workspace at t = {t[k]:.4f} s, P = ({point}) m: "
+                               f"{where}{UNREACHABLE_REASONS[reason[k]]}")
     if len(t) > 1:
         _check_between_samples(robot, trajectory)
     cond, serial, parallel = conditioning(robot, P, theta)

@@ -4,7 +4,8 @@
 ``resolve`` turns either into a path and ``load`` into a validated ``Robot``. ``describe_robots`` is the
 table of ``delta-study robots``: each robot's home and the extent of its reachable workspace on a grid.
 
-Reachable (``reachable_mask``): below the base plane (z < 0, where the inverse kinematics' elbow-out branch is
+Reachable (``reachable_mask``, the rule of ``study.delta.kinematics.reachability``, which every command's
+refusal uses too): below the base plane (z < 0, where the inverse kinematics' elbow-out branch is
 the working one), every chain closes its loop (discriminant > 0), no chain is at an inverse singularity
 (|d . db/dtheta| >= ``SINGULAR_TOLERANCE`` L Lf: the criteria of ``study.delta.kinematics.check_reachable``,
 evaluated on many points at once), and the platform is in the working assembly mode: det[d_1 d_2 d_3] of the
@@ -22,8 +23,7 @@ import numpy as np
 import pandas as pd
 
 from study.errors import ParameterError
-from study.delta.kinematics import (SINGULAR_TOLERANCE, arm_rate_jacobian, discriminant, forearm_vectors,
-                                inverse_kinematics)
+from study.delta.kinematics import reachability
 from study.delta.robot import Robot, load_robot
 from study.paths import DEFAULT_ROBOT, MODELS
 
@@ -68,21 +68,9 @@ def reach(robot: Robot) -> float:
 
 
 def reachable_mask(robot: Robot, P: np.ndarray) -> np.ndarray:
-    """True where the platform centre can be at ``P`` (..., 3) (m): see the module docstring. Shape (...)."""
-    P = np.asarray(P, dtype=float)
-    with np.errstate(invalid="ignore"):
-        D = discriminant(robot, P)
-        theta = inverse_kinematics(robot, P)
-        J_theta, _ = arm_rate_jacobian(robot, P, theta)
-        ok = (D > 0.0) & np.isfinite(theta) & (np.abs(J_theta) >= SINGULAR_TOLERANCE * robot.L * robot.Lf)
-        mode = np.sign(np.linalg.det(forearm_vectors(robot, P, theta))) == _home_mode(robot)
-    return np.all(ok, axis=-1) & (P[..., 2] < 0.0) & mode
-
-
-def _home_mode(robot: Robot) -> float:
-    """Sign of det[d_1 d_2 d_3] at home (the working assembly mode)."""
-    home = robot.home
-    return float(np.sign(np.linalg.det(forearm_vectors(robot, home, inverse_kinematics(robot, home)))))
+    """True where the platform centre can be at ``P`` (..., 3) (m): ``kinematics.reachability``, the rule
+    every command's refusal uses. Shape (...)."""
+    return reachability(robot, P)[0] == 0
 
 
 def workspace_grid(robot: Robot, points_per_reach: int = EXTENT_POINTS_PER_REACH):

@@ -49,6 +49,14 @@ INERTIA_UNITS: dict[str, dict[str, float]] = {
 }
 
 
+#: Largest accepted value per mass-model key (SI): with masses up to 1e6 kg (a thousand times a heavy
+#: industrial payload) and gravity up to 1e3 m/s^2 (about 100 g), every weight m g stays below 1e9 N, ten
+#: times under MuJoCo's mjMAXVAL = 1e10 (beyond it its checks call a value "huge" and reset the
+#: simulation) and far from floating-point overflow (a payload of 1e308 kg gave -inf torques).
+INERTIA_MAX: dict[str, float] = {"gravity": 1e3, "arm_mass": 1e6, "arm_inertia": 1e6, "forearm_mass": 1e6,
+                                 "rod_mass": 1e6, "platform_mass": 1e6}
+
+
 @dataclass(frozen=True)
 class Inertia:
     """The mass model of the Delta (issue 12), SI units; frictionless joints.
@@ -201,6 +209,10 @@ def check_inertia(inertia: Inertia) -> None:
             raise ParameterError(
                 f"inertia parameter {key} must be a finite number >= 0 in {next(iter(INERTIA_UNITS[key]))}, "
                 f"got {value!r}")
+        if key in INERTIA_MAX and value > INERTIA_MAX[key]:
+            unit = next(iter(INERTIA_UNITS[key]))
+            raise ParameterError(f"inertia parameter {key} = {value!r} {unit} is above {INERTIA_MAX[key]:g} {unit}: "
+                                 f"the study keeps every weight m g below 1e9 N (MuJoCo calls values above 1e10 huge)")
     # Parallel-axis theorem: the inertia about the joint axis is at least that of the point mass at the
     # centre of mass; less would be a negative inertia about the centre of mass.
     if inertia.arm_inertia < inertia.arm_mass * inertia.arm_com**2:

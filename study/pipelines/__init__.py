@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import importlib
 
+import numpy as np
+
 from study.errors import VariantError
 from study.delta.kinematics import check_reachable
 from study.delta.robot import Robot
@@ -92,10 +94,30 @@ def run_pipeline(name: str, robot: Robot, trajectory: Trajectory, variant: dict[
     conditioning = check_reachable(robot, trajectory)
     result = spec.run(robot, trajectory, resolved, options)
     result.extra.setdefault("path_cond", conditioning.cond)
+    _refuse_non_finite_ok(result)
     if conditioning.flagged and not spec.reference and result.status == "ok":
         result.status = "ill-conditioned"
         result.message = "; ".join(m for m in (result.message, conditioning.message) if m)
     return result
+
+
+def _refuse_non_finite_ok(result: PipelineResult) -> None:
+    """No result says ``ok`` with a non-finite number: a NaN or infinity in a quantity it returns (theta,
+    omega, alpha, tau, the platform) turns the status into ``non-finite`` with one line naming the first."""
+    if result.status != "ok":
+        return
+    for name in ("theta", "omega", "alpha", "tau", "platform"):
+        values = getattr(result, name)
+        if values is None:
+            continue
+        bad = ~np.isfinite(np.asarray(values, dtype=float))
+        if bad.any():
+            k, i = np.argwhere(bad.reshape(len(bad), -1))[0]
+            where = f"coordinate {'xyz'[i]}" if name == "platform" else f"chain {i + 1}"
+            result.status = "non-finite"
+            result.message = (f"{result.pipeline}: non-finite {name} ({values[k].reshape(-1)[i]!r}) on {where} "
+                              f"at t = {result.t[k]:.4f} s")
+            return
 
 
 def describe_pipeline(name: str, robot: Robot, variant: dict[str, str] | None = None) -> dict:

@@ -31,6 +31,7 @@ cycloidal lines and the pick-and-place cycle (roundoff), platform on the path to
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 
@@ -42,7 +43,8 @@ from study.delta.trajectory import Trajectory
 from study.errors import SolverError
 from study.pipelines.mujoco.mjcf import ModelSettings, robot_xml
 from study.pipelines.mujoco.options import Options
-from study.pipelines.mujoco.rig import ARM_JOINTS, _lstsq, _warm_start, substeps_per_sample
+from study.pipelines.mujoco.rig import (ARM_JOINTS, _lstsq, _warm_start, connect_bias, substeps_per_sample,
+                                        wrong_branch)
 from study.pipelines.result import PipelineResult
 
 #: Label of the torques of method=projected with drive=arms (written into ``message``).
@@ -111,25 +113,25 @@ def _arm_residual(delta: _ArmDelta) -> tuple[np.ndarray, np.ndarray]:
 
 
 def constraint_bias(delta: _ArmDelta) -> np.ndarray:
-    """d(efc_J)/dt qvel (m/s^2), shape (3 neq,): the connects' velocity-product term, so that a consistent
-    acceleration satisfies efc_J qacc = -constraint_bias.
+    """d(efc_J)/dt qvel (m/s^2), shape (3 neq,), of the current state (``rig.connect_bias``; call after
+    ``mj_forward``): a consistent acceleration satisfies efc_J qacc = -constraint_bias."""
+    return connect_bias(delta.model, delta.data)
 
-    A connect's residual is p1 - p2, the anchor points on its two bodies (``eq_data[0:3]`` in body1's frame,
-    ``eq_data[3:6]`` in body2's), so its Jacobian is the difference of the two points' translational
-    Jacobians and its bias the difference of their time derivatives, ``mj_jacDot`` (which reads the
-    body velocities ``cvel``: call after ``mj_forward``).
-    """
+
+def approach_arms(delta: _ArmDelta, theta: np.ndarray, options: Options) -> None:
+    """Assemble the robot at the arm angles ``theta`` (3,) rad by continuation from its home pose (qpos0,
+    assembled at theta = 0): the arms are turned there along a straight line in steps of at most
+    ``options.approach_angle_step`` (rad), each Gauss-Newton solve warm-started from the last, so that the
+    free platform stays in the assembly mode of home. (Gauss-Newton from home straight to a far start
+    did not converge, gap 1.28 m, or converged to the platform's mirror pose above the base.)"""
     m, d = delta.model, delta.data
-    out = np.empty(delta.rows)
-    jac1, jac2, unused = (np.zeros((3, m.nv)) for _ in range(3))
-    for e in range(m.neq):
-        b1, b2 = delta.eq_body1[e], delta.eq_body2[e]
-        p1 = d.xpos[b1] + d.xmat[b1].reshape(3, 3) @ m.eq_data[e, 0:3]
-        p2 = d.xpos[b2] + d.xmat[b2].reshape(3, 3) @ m.eq_data[e, 3:6]
-        mujoco.mj_jacDot(m, d, jac1, unused, p1, b1)
-        mujoco.mj_jacDot(m, d, jac2, unused, p2, b2)
-        out[3 * e:3 * e + 3] = (jac1 - jac2) @ d.qvel
-    return out
+    d.qpos[:] = m.qpos0
+    theta = np.asarray(theta, dtype=float)
+    theta0 = d.qpos[delta.arm_qpos].copy()
+    steps = max(1, math.ceil(float(np.max(np.abs(theta - theta0))) / options.approach_angle_step))
+    zero = np.zeros(3)
+    for s in range(1, steps + 1):
+        assemble_arms(delta, theta0 + (theta - theta0) * (s / steps), zero, zero, options)
 
 
 @dataclass
@@ -281,6 +283,8 @@ def run_arms(robot: Robot, trajectory: Trajectory, variant: dict, options: Optio
     for k in range(n):
         if k > 0:
             _warm_start(m, d, t[k] - t[k - 1])
+        else:
+            approach_arms(delta, theta_cmd[0], options)
         state = assemble_arms(delta, theta_cmd[k], omega_cmd[k], alpha_cmd[k], options)
         if k == 0:
             initial = (d.qpos.copy(), d.qvel.copy())
@@ -289,7 +293,16 @@ def run_arms(robot: Robot, trajectory: Trajectory, variant: dict, options: Optio
         qpos[k] = d.qpos
         cond[k], rank[k] = state.cond, state.rank
     inverse_seconds = time.perf_counter() - start
-    extra = {"tau_inverse_residual": inverse_residual}
+    # Where MuJoCo's assembly puts the platform with the arms at the command, against the path's P: a pose
+    # in the other assembly mode (or on another arm branch) closes every loop too, but is not the path's.
+    assembled = qpos[:, delta.platform_qpos:delta.platform_qpos + 3]
+    platform_error = np.linalg.norm(assembled - P, axis=1)
+    pose_message = wrong_branch(robot, t, assembled, qpos[:, delta.arm_qpos])
+    if not pose_message and not np.max(platform_error) <= options.platform_accuracy:
+        k = int(np.argmax(np.where(np.isfinite(platform_error), platform_error, np.inf)))
+        pose_message = (f"mujoco: the assembled platform is {platform_error[k]:.3g} m from the path's P at "
+                        f"t = {t[k]:.4f} s (> {options.platform_accuracy:g} m): not the path's pose")
+    extra = {"tau_inverse_residual": inverse_residual, "assembled_platform_error": platform_error}
     if method == "projected":
         theta, omega, alpha, tau = theta_cmd.copy(), omega_cmd.copy(), alpha_cmd.copy(), tau_inverse
         label = f"projected: {INVERSE_MESSAGE}"
@@ -340,9 +353,11 @@ def run_arms(robot: Robot, trajectory: Trajectory, variant: dict, options: Optio
             raise SolverError("MuJoCo produced NaN in the state")
         label = TRACKING_MESSAGE
         extra["tau_servo"] = tau - tau_inverse
-        status, message = _tracking_status(t, theta - theta_cmd, omega - omega_cmd, tau - tau_inverse,
-                                           omega_cmd, tau_inverse, options)
+        status, message = _tracking_status(t, theta - theta_cmd, omega - omega_cmd, alpha - alpha_cmd,
+                                           tau - tau_inverse, omega_cmd, alpha_cmd, tau_inverse, options)
         message = message or label
+    if pose_message:
+        status, message = "inaccurate", pose_message
     solve = time.perf_counter() - start
     rotation = _rotation_vector(qpos[:, delta.platform_qpos + 3:delta.platform_qpos + 7])
     extra.update(platform_angles=rotation, platform_rotation=np.linalg.norm(rotation, axis=1))
@@ -356,13 +371,17 @@ def run_arms(robot: Robot, trajectory: Trajectory, variant: dict, options: Optio
         extra=extra)
 
 
-def _tracking_status(t, d_theta, d_omega, d_tau, omega_cmd, tau_cmd, options: Options):
+def _tracking_status(t, d_theta, d_omega, d_alpha, d_tau, omega_cmd, alpha_cmd, tau_cmd, options: Options):
     """``("ok", "")`` or ``("inaccurate", one line)``: the tracking simulation's errors against its own
-    command (the angles it is driven to, and the feed-forward torques of MuJoCo's inverse dynamics)."""
+    command (the angles, rates and accelerations it is driven to, and the feed-forward torques of MuJoCo's
+    inverse dynamics)."""
     peak_omega = np.maximum(np.max(np.abs(omega_cmd), axis=0), np.finfo(float).tiny)
+    peak_alpha = np.maximum(np.max(np.abs(alpha_cmd), axis=0), np.finfo(float).tiny)
     peak_tau = np.maximum(np.max(np.abs(tau_cmd), axis=0), np.finfo(float).tiny)
     checks = (("angle", np.abs(d_theta) / options.angle_accuracy, np.abs(d_theta), "rad"),
               ("rate", np.abs(d_omega) / (options.rate_accuracy * peak_omega), np.abs(d_omega), "rad/s"),
+              ("acceleration", np.abs(d_alpha) / (options.acceleration_accuracy * peak_alpha), np.abs(d_alpha),
+               "rad/s^2"),
               ("servo torque", np.abs(d_tau) / (options.torque_accuracy * peak_tau), np.abs(d_tau), "N m"))
     name, ratio, value, unit = max(checks, key=lambda c: np.max(c[1]))
     if np.max(ratio) <= 1.0:

@@ -33,7 +33,18 @@ class Options:
     angle_accuracy : float
         The promise of ``status == "ok"`` for theta (rad): the issue's acceptance threshold 1e-5 rad.
     rate_accuracy : float
-        The promise for omega, as a fraction of the chain's peak |omega| (issue 16: 1e-3).
+        The promise for omega, as a fraction of the chain's peak |omega| (1e-3).
+    acceleration_accuracy : float
+        The promise for alpha, as a fraction of the chain's peak |alpha| (1e-3), checked by the
+        indicator's acceleration system (``rig._Indicator``) and, with the arms driven, against the command.
+    platform_accuracy : float
+        drive=arms: largest distance (m) of the assembled platform from the path's P at any sample before
+        the status is ``inaccurate`` (a pose in another assembly mode, or not converged; measured 1-2e-12 m
+        on the study's paths, so 1e-9 leaves the amplification of a cond of several hundred).
+    approach_step : float
+        Longest platform step (m) of the continuation from home to the path's start (``rig.approach``).
+    approach_angle_step : float
+        drive=arms: largest arm-angle step (rad) of the continuation from home to the start's angles.
     torque_accuracy : float
         drive=arms: the promise for tau, as a fraction of the chain's peak |tau| (issue 12: 1e-3).
     tracking_kp, tracking_kv : float
@@ -54,6 +65,10 @@ class Options:
     rank_tolerance: float = 1e-9
     angle_accuracy: float = 1e-5
     rate_accuracy: float = 1e-3
+    acceleration_accuracy: float = 1e-3
+    platform_accuracy: float = 1e-9
+    approach_step: float = 0.02
+    approach_angle_step: float = 0.05
     torque_accuracy: float = 1e-3
     tracking_kp: float = 50.0
     tracking_kv: float = 1.0

@@ -8,6 +8,7 @@ methods and the measurements.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import replace
 
 import mujoco
@@ -50,9 +51,33 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options | 
     options = options or Options()
     if trajectory.n < 2:
         raise SolverError("mujoco: the trajectory needs at least two samples (one time step)")
-    if variant.get("drive", "platform") == "arms":
-        return run_arms(robot, trajectory, variant, options)
-    return run_platform(robot, trajectory, variant, options)
+    with mujoco_warnings():
+        if variant.get("drive", "platform") == "arms":
+            return run_arms(robot, trajectory, variant, options)
+        return run_platform(robot, trajectory, variant, options)
+
+
+@contextmanager
+def mujoco_warnings():
+    """MuJoCo's own warnings as one line: MuJoCo prints each warning (``mju_warning``) to stderr, over 200
+    lines for a diverging state; here its user handler collects them instead, and any warning is a
+    SolverError naming the first one and their count (the state it warns about is not trusted). The
+    previous handler is restored on exit."""
+    caught: list[str] = []
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda text: caught.append(" ".join(str(text).split())))
+    failure: BaseException | None = None
+    try:
+        yield caught
+    except SolverError as exc:
+        failure = exc
+    finally:
+        mujoco.set_mju_user_warning(previous)
+    if caught:
+        more = f" (and {len(caught) - 1} more)" if len(caught) > 1 else ""
+        raise SolverError(f"mujoco: MuJoCo warning: {caught[0]}{more}") from None
+    if failure is not None:
+        raise failure
 
 
 def _has_dof_on_path(model: mujoco.MjModel, body: int) -> bool:

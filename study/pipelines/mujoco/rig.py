@@ -74,6 +74,7 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
+from study.delta.kinematics import branch_indicator
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
 from study.errors import SolverError
@@ -82,6 +83,7 @@ from study.pipelines.mujoco.options import Options
 from study.pipelines.result import PipelineResult
 
 PROJECTED_MESSAGE = "projected: exact kinematics from MuJoCo's residuals and Jacobian, not a simulation"
+ACCELERATION_MESSAGE = "the exact acceleration from efc_J and its time derivative (mj_jacDot)"
 ARM_JOINTS = ("arm1", "arm2", "arm3")
 SLIDE_JOINTS = ("platform_x", "platform_y", "platform_z")
 DRIVES = ("drive_x", "drive_y", "drive_z")
@@ -240,6 +242,69 @@ def assemble(delta: _Delta, position: np.ndarray, velocity: np.ndarray, options:
     return iteration, rank, cond
 
 
+def connect_bias(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """d(efc_J)/dt qvel (m/s^2), shape (3 neq,): the connects' velocity-product term, so that a consistent
+    acceleration satisfies efc_J qacc = -connect_bias.
+
+    A connect's residual is p1 - p2, the anchor points on its two bodies (``eq_data[0:3]`` in body1's frame,
+    ``eq_data[3:6]`` in body2's), so its Jacobian is the difference of the two points' translational
+    Jacobians and its bias the difference of their time derivatives, ``mj_jacDot`` (which reads the
+    body velocities ``cvel``: call after ``mj_forward``).
+    """
+    m, d = model, data
+    out = np.empty(3 * m.neq)
+    jac1, jac2, unused = (np.zeros((3, m.nv)) for _ in range(3))
+    for e in range(m.neq):
+        b1, b2 = m.eq_obj1id[e], m.eq_obj2id[e]
+        p1 = d.xpos[b1] + d.xmat[b1].reshape(3, 3) @ m.eq_data[e, 0:3]
+        p2 = d.xpos[b2] + d.xmat[b2].reshape(3, 3) @ m.eq_data[e, 3:6]
+        mujoco.mj_jacDot(m, d, jac1, unused, p1, b1)
+        mujoco.mj_jacDot(m, d, jac2, unused, p2, b2)
+        out[3 * e:3 * e + 3] = (jac1 - jac2) @ d.qvel
+    return out
+
+
+def consistent_acceleration(delta: _Delta, acceleration: np.ndarray, options: Options) -> np.ndarray:
+    """qacc (nv,) of the exact kinematics at the current consistent state (``assemble`` and ``mj_forward``
+    done): the slides at the path's ``acceleration`` (3,) m/s^2, the rest from
+    C_q,dep qacc_dep = -C_q,slide a - d(C_q)/dt qvel (MuJoCo's Jacobian and its time derivative,
+    ``connect_bias``), minimum-norm least squares."""
+    m, d = delta.model, delta.data
+    rows = 3 * m.neq
+    J = d.efc_J[: rows * m.nv].reshape(rows, m.nv)
+    qacc = np.zeros(m.nv)
+    qacc[delta.slide_dof] = acceleration
+    rhs = -J[:, delta.slide_dof] @ acceleration - connect_bias(m, d)
+    qacc[delta.dependent_dof], _, _ = _lstsq(J[:, delta.dependent_dof], rhs, options.rank_tolerance)
+    return qacc
+
+
+def approach(delta: _Delta, position: np.ndarray, options: Options) -> None:
+    """Assemble the rig at ``position`` (3,) m by continuation from its home pose (qpos0, assembled at
+    theta = 0): the platform is moved there along the straight line in steps of at most
+    ``options.approach_step`` (m), each Gauss-Newton solve warm-started from the last, so that the pose
+    stays on the branch and in the assembly mode of home. (Gauss-Newton from home straight to a far start
+    can converge to another solution of the same residuals: an arm on its other branch.)"""
+    m, d = delta.model, delta.data
+    d.qpos[:] = m.qpos0
+    distance = float(np.linalg.norm(position - delta.home))
+    steps = max(1, math.ceil(distance / options.approach_step))
+    for s in range(1, steps + 1):
+        assemble(delta, delta.home + (position - delta.home) * (s / steps), np.zeros(3), options)
+
+
+def wrong_branch(robot: Robot, t: np.ndarray, P: np.ndarray, theta: np.ndarray) -> str:
+    """One line if MuJoCo's own pose (arm angles ``theta`` and platform ``P``, (n, 3)) has an arm on the
+    other branch than the elbow-out one of the path (``kinematics.branch_indicator`` <= 0), else ""."""
+    sigma = branch_indicator(robot, P, theta)
+    bad = ~(sigma > 0.0)
+    if not bad.any():
+        return ""
+    k, i = np.argwhere(bad)[0]
+    return (f"mujoco: chain {i + 1} is on the other arm branch at t = {t[k]:.4f} s (branch indicator "
+            f"{sigma[k, i]:.3g}, theta {theta[k, i]:.4f} rad): the pose is not the path's")
+
+
 def _check_warnings(delta: _Delta) -> None:
     for index, warning in enumerate(delta.data.warning):
         if warning.number:
@@ -262,17 +327,24 @@ class _Indicator:
         n_dep = len(delta.dependent_dof)
         self.arm_in_dep = np.searchsorted(delta.dependent_dof, delta.arm_dof)
         self.J = np.empty((INDICATOR_CHUNK, self.rows, n_dep))
-        self.b = np.empty((INDICATOR_CHUNK, self.rows, 2))
+        self.b = np.empty((INDICATOR_CHUNK, self.rows, 3))
         self.filled = 0
         self.done = 0
         self.dtheta = np.empty((n, 3))
         self.domega = np.empty((n, 3))
+        self.dalpha = np.empty((n, 3))
         self.cond = np.empty(n)
         self.rank = np.empty(n, dtype=int)
         self.seconds = 0.0
 
-    def record(self, position: np.ndarray, velocity: np.ndarray) -> None:
-        """Sample the current ``data`` (after mj_forward) against the path's P, v (3,) at this sample."""
+    def record(self, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray,
+               qacc: np.ndarray) -> None:
+        """Sample the current ``data`` (after mj_forward) and its accelerations ``qacc`` (nv,) against the
+        path's P, v, a (3,) at this sample.
+
+        The third system is the acceleration's: the exact kinematics satisfy
+        J_dep qacc_dep = -J_slide a - d(J)/dt qvel, so J_dep dqacc_dep = J qacc + d(J)/dt qvel
+        - J_slide (qacc_slide - a) for the state's own qacc (``connect_bias``)."""
         start = time.perf_counter()
         delta, d, rows = self.delta, self.delta.data, self.rows
         J = d.efc_J[: rows * delta.model.nv].reshape(rows, delta.model.nv)
@@ -283,6 +355,7 @@ class _Indicator:
         self.J[i] = J[:, delta.dependent_dof]
         self.b[i, :, 0] = d.efc_pos[:rows] - J_slide @ dP
         self.b[i, :, 1] = d.efc_vel[:rows] - J_slide @ dv
+        self.b[i, :, 2] = J @ qacc + connect_bias(delta.model, d) - J_slide @ (qacc[delta.slide_dof] - acceleration)
         self.filled += 1
         if self.filled == INDICATOR_CHUNK:
             self._solve()
@@ -291,7 +364,7 @@ class _Indicator:
     def _solve(self) -> None:
         k, n = self.done, self.filled
         J, b = self.J[:n], self.b[:n]
-        dtheta, domega = np.full((n, 3), np.nan), np.full((n, 3), np.nan)
+        dtheta, domega, dalpha = (np.full((n, 3), np.nan) for _ in range(3))
         cond, rank = np.full(n, np.nan), np.zeros(n, dtype=int)
         # A state gone unstable (NaN) is reported by run() through MuJoCo's warning; skip it here.
         finite = np.all(np.isfinite(J), axis=(1, 2)) & np.all(np.isfinite(b), axis=(1, 2))
@@ -303,9 +376,10 @@ class _Indicator:
             x = np.einsum("kji,kjm->kim", Vt, np.einsum("klj,klm->kjm", U, b[finite]) * inverse[:, :, None])
             dtheta[finite] = np.abs(x[:, self.arm_in_dep, 0])
             domega[finite] = np.abs(x[:, self.arm_in_dep, 1])
+            dalpha[finite] = np.abs(x[:, self.arm_in_dep, 2])
             rank[finite] = keep.sum(axis=1)
             cond[finite] = s[:, 0] / np.min(np.where(keep, s, np.inf), axis=1)
-        self.dtheta[k:k + n], self.domega[k:k + n] = dtheta, domega
+        self.dtheta[k:k + n], self.domega[k:k + n], self.dalpha[k:k + n] = dtheta, domega, dalpha
         self.cond[k:k + n], self.rank[k:k + n] = cond, rank
         self.done += n
         self.filled = 0
@@ -317,35 +391,41 @@ class _Indicator:
         self.seconds += time.perf_counter() - start
 
 
-def soft_lag(settings: ModelSettings, t: np.ndarray, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted lag of the soft connects (module docstring): eps tc^2 |alpha| (rad) and
-    eps tc^2 |d alpha/dt| (rad/s), shape (n, 3), with eps = (1 - d)/d for the smaller impedance of
-    ``solimp`` and tc the solref timeconst (MuJoCo clamps it to >= 2 timestep)."""
+def soft_lag(settings: ModelSettings, t: np.ndarray, alpha: np.ndarray):
+    """Predicted lag of the soft connects (module docstring): eps tc^2 |alpha| (rad), eps tc^2 |d alpha/dt|
+    (rad/s) and eps tc^2 |d^2 alpha/dt^2| (rad/s^2), each shape (n, 3), with eps = (1 - d)/d for the
+    smaller impedance of ``solimp`` and tc the solref timeconst (MuJoCo clamps it to >= 2 timestep)."""
     impedance = min(settings.solimp[0], settings.solimp[1])
     eps = (1.0 - impedance) / impedance
     timeconst = max(settings.solref[0], 2.0 * settings.timestep)
     jerk = np.gradient(alpha, t, axis=0) if len(t) > 2 else np.zeros_like(alpha)
-    return eps * timeconst**2 * np.abs(alpha), eps * timeconst**2 * np.abs(jerk)
+    snap = np.gradient(jerk, t, axis=0) if len(t) > 2 else np.zeros_like(alpha)
+    return tuple(eps * timeconst**2 * np.abs(x) for x in (alpha, jerk, snap))
 
 
-def _honest_status(t: np.ndarray, omega: np.ndarray, indicator: _Indicator, lag, options: Options):
-    """``("ok", "")`` or ``("inaccurate", one line)`` from the predicted errors against the promise."""
-    angle_error = indicator.dtheta + lag[0]
-    rate_error = indicator.domega + lag[1]
-    peak = np.max(np.abs(omega), axis=0)
-    rate_ratio = rate_error / np.maximum(options.rate_accuracy * peak, np.finfo(float).tiny)
-    angle_ratio = angle_error / options.angle_accuracy
-    if np.max(rate_ratio) <= 1.0 and np.max(angle_ratio) <= 1.0:
+def _honest_status(t: np.ndarray, omega: np.ndarray, alpha: np.ndarray, indicator: _Indicator, lag,
+                   options: Options):
+    """``("ok", "")`` or ``("inaccurate", one line)`` from the predicted errors against the promise: theta
+    absolute, omega and alpha relative to the chain's peak (the pipeline's own peaks)."""
+    tiny = np.finfo(float).tiny
+    checks = []
+    for name, error, scale, unit, what in (
+            ("angle", indicator.dtheta + lag[0], options.angle_accuracy, "rad", f"{options.angle_accuracy:g} rad"),
+            ("rate", indicator.domega + lag[1], options.rate_accuracy * np.max(np.abs(omega), axis=0), "rad/s",
+             f"{options.rate_accuracy:g} x the chain's peak |omega|"),
+            ("acceleration", indicator.dalpha + lag[2], options.acceleration_accuracy * np.max(np.abs(alpha), axis=0),
+             "rad/s^2", f"{options.acceleration_accuracy:g} x the chain's peak |alpha|")):
+        ratio = error / np.maximum(scale, tiny)
+        # NaN (an indicator that could not be solved) counts as beyond the promise
+        ratio = np.where(np.isfinite(ratio), ratio, np.inf)
+        checks.append((float(np.max(ratio)), name, error, ratio, unit, what))
+    worst, name, error, ratio, unit, what = max(checks, key=lambda c: c[0])
+    if worst <= 1.0:
         return "ok", ""
-    if np.max(rate_ratio) >= np.max(angle_ratio):
-        k, i = np.unravel_index(np.argmax(rate_ratio), rate_ratio.shape)
-        what = (f"rate error {rate_error[k, i]:.3g} rad/s > {options.rate_accuracy:g} x chain {i + 1}'s peak "
-                f"|omega| {peak[i]:.4g} rad/s")
-    else:
-        k, i = np.unravel_index(np.argmax(angle_ratio), angle_ratio.shape)
-        what = f"angle error {angle_error[k, i]:.3g} rad > {options.angle_accuracy:g} rad on chain {i + 1}"
-    return "inaccurate", (f"mujoco: predicted {what} at t = {t[k]:.4f} s (soft-constraint violation x "
-                          f"1/sigma_min, cond {indicator.cond[k]:.3g}, + soft lag)")
+    k, i = np.unravel_index(np.argmax(ratio), ratio.shape)
+    return "inaccurate", (f"mujoco: predicted {name} error {error[k, i]:.3g} {unit} on chain {i + 1} at "
+                          f"t = {t[k]:.4f} s > {what} (constraint violation x 1/sigma_min, cond "
+                          f"{indicator.cond[k]:.3g}, + soft lag)")
 
 
 def _warm_start(m, d, h: float) -> None:
@@ -372,11 +452,13 @@ def run_platform(robot: Robot, trajectory: Trajectory, variant: dict, options: O
     m, d = delta.model, delta.data
     n = trajectory.n
     t, position, velocity = trajectory.t, trajectory.position, trajectory.velocity
+    acceleration = trajectory.acceleration
     qpos = np.empty((n, m.nq))
     qvel = np.empty((n, m.nv))
     alpha = np.empty((n, 3))
     gaps = np.empty((n, m.neq))
     indicator = _Indicator(delta, n, options.rank_tolerance)
+    approach(delta, position[0], options)
     _, rank0, cond0 = assemble(delta, position[0], velocity[0], options)
     setup = time.perf_counter() - start
 
@@ -391,7 +473,6 @@ def run_platform(robot: Robot, trajectory: Trajectory, variant: dict, options: O
         # Drive force per unit acceleration: the slides' inertia is the platform body's mass; the actuators'
         # gain carries it (act and ctrl are an acceleration and its rate, in MuJoCo's range of values).
         mass = float(m.body("platform").mass[0]) / float(m.actuator_gainprm[delta.drive_ctrl[0], 0])
-        acceleration = trajectory.acceleration
         slope = np.zeros((n, 3))
         h = np.diff(t)[:, None]
         slope[:-1] = 2.0 * ((velocity[1:] - velocity[:-1]) / h - acceleration[:-1]) / h
@@ -410,7 +491,7 @@ def run_platform(robot: Robot, trajectory: Trajectory, variant: dict, options: O
             qvel[k] = d.qvel
             alpha[k] = d.qacc[delta.arm_dof]
             gaps[k] = np.linalg.norm(d.efc_pos[:rows].reshape(-1, 3), axis=1)
-            indicator.record(position[k], velocity[k])
+            indicator.record(position[k], velocity[k], acceleration[k], d.qacc)
             if k == n - 1:
                 break
             first_step(m, d)
@@ -422,12 +503,15 @@ def run_platform(robot: Robot, trajectory: Trajectory, variant: dict, options: O
                 _warm_start(m, d, t[k] - t[k - 1])
             assemble(delta, position[k], velocity[k], options)
             mujoco.mj_forward(m, d)
+            # The exact acceleration from MuJoCo's Jacobian and its time derivative (not a difference of
+            # the rates: central differences at the sample interval were 6-33 % of the peak off on short
+            # rest-to-rest lines, and undefined across a jump of the law's acceleration).
+            qacc = consistent_acceleration(delta, acceleration[k], options)
             qpos[k] = d.qpos
             qvel[k] = d.qvel
+            alpha[k] = qacc[delta.arm_dof]
             gaps[k] = np.linalg.norm(d.efc_pos[:rows].reshape(-1, 3), axis=1)
-            indicator.record(position[k], velocity[k])
-        # Central differences of the exact rates (second order, also one-sided at the ends).
-        alpha = np.gradient(qvel[:, delta.arm_dof], t, axis=0, edge_order=2)
+            indicator.record(position[k], velocity[k], acceleration[k], qacc)
     solve = time.perf_counter() - start - indicator.seconds
     indicator.finish()
     _check_warnings(delta)
@@ -435,21 +519,26 @@ def run_platform(robot: Robot, trajectory: Trajectory, variant: dict, options: O
         raise SolverError("MuJoCo produced NaN in the state")
 
     omega = qvel[:, delta.arm_dof]
-    lag = soft_lag(delta.settings, t, alpha) if method == "native" else (0.0, 0.0)
-    status, message = _honest_status(t, omega, indicator, lag, options)
+    lag = soft_lag(delta.settings, t, alpha) if method == "native" else (0.0, 0.0, 0.0)
+    status, message = _honest_status(t, omega, alpha, indicator, lag, options)
+    theta = qpos[:, delta.arm_qpos]
+    platform = qpos[:, delta.slide_qpos] + delta.home
+    branch = wrong_branch(robot, t, platform, theta)
+    if branch:
+        status, message = "inaccurate", branch
     if method == "native":
         label = "alpha = MuJoCo's qacc of the arm hinges"
     else:
-        label = f"{PROJECTED_MESSAGE}; alpha = central differences of its rates"
+        label = f"{PROJECTED_MESSAGE}; alpha = {ACCELERATION_MESSAGE}"
     extra = {"platform_gap": gaps[:, delta.platform_eq].max(axis=1),
              "forearm_axial_rate": qvel[:, delta.axial_dof],
              "predicted_angle_error": indicator.dtheta + lag[0],
-             "predicted_rate_error": indicator.domega + lag[1]}
+             "predicted_rate_error": indicator.domega + lag[1],
+             "predicted_acceleration_error": indicator.dalpha + lag[2]}
     if rods:
         extra["rod_gap"] = gaps[:, delta.rod_eq].max(axis=1)
     return PipelineResult(
-        "mujoco", dict(variant), t.copy(), qpos[:, delta.arm_qpos], omega,
-        qpos[:, delta.slide_qpos] + delta.home, gaps.max(axis=1), cond=indicator.cond, rank=indicator.rank,
+        "mujoco", dict(variant), t.copy(), theta, omega, platform, gaps.max(axis=1), cond=indicator.cond, rank=indicator.rank,
         alpha=alpha, status=status, message=message if message else label,
         setup_seconds=setup, solve_seconds=solve,
         options=dict(options.to_dict(), model=delta.settings.to_dict(), method=method,
