@@ -7,6 +7,7 @@ import pytest
 
 from study.delta import kinematics as lc
 from study.pipelines import loop_closure as loop_closure_pipeline
+from study.pipelines import run_pipeline
 from study.delta.trajectory import straight_line
 from paper_values import OMEGA_0, OMEGA_0_ATOL, THETA_END_DEG, THETA_END_DEG_ATOL
 
@@ -334,3 +335,52 @@ def test_path_leaving_the_workspace_between_samples_is_refused(robot):
     assert "branch change" in str(info.value) and "\n" not in str(info.value)
     # The same samples at rest are fine (flagged: 1 mm from the boundary)
     assert lc.check_reachable(robot, Trajectory(path.t, path.position, 0 * path.velocity, path.acceleration)).flagged
+
+
+def _extended(robot, P, v, a):
+    """The same closed form evaluated in numpy's extended longdouble (80-bit on x86: 64-bit mantissa)."""
+    P, v, a = (np.asarray(x, dtype=np.longdouble) for x in (P, v, a))
+    theta = lc.inverse_kinematics(robot, P)
+    omega = lc.arm_rates(robot, P, theta, v)
+    return theta, omega, lc.arm_accelerations(robot, P, theta, omega, v, a)
+
+
+@pytest.mark.skipif(np.finfo(np.longdouble).eps > 1e-18, reason="longdouble is not extended precision here")
+def test_the_reference_keeps_its_cond_scaled_promise_against_an_extended_evaluation(robot):
+    """Seeded lines from home ending 1e-1 to 1e-9 m short of the boundary, cycloidal: the float64 closed
+    form against its own 80-bit evaluation, within the promise at the path's cond (loop_closure's
+    REFERENCE_ACCURACY), and the fixed bounds alone are broken on some of them (why the promise scales)."""
+    from study.delta.trajectory import Trajectory, direction
+    from study.errors import UnreachableError
+    from study.pipelines.loop_closure import REFERENCE_ACCURACY
+    rng = np.random.default_rng(5)
+    worst_cond, fixed_broken, checked = 0.0, 0, 0
+    for _ in range(60):
+        u = direction(rng.uniform(0.0, 2.0 * math.pi), rng.uniform(-1.4, 1.4))
+        distance = boundary_distance(robot, robot.home, u) - 10.0 ** rng.uniform(-9.0, -1.0)
+        if distance <= 0.01:
+            continue
+        duration = rng.uniform(0.05, 0.5)
+        t = np.linspace(0.0, duration, 51)
+        s = t / duration
+        S = distance * (s - np.sin(2 * np.pi * s) / (2 * np.pi))
+        S_dot = distance / duration * (1 - np.cos(2 * np.pi * s))
+        S_ddot = distance / duration**2 * 2 * np.pi * np.sin(2 * np.pi * s)
+        path = Trajectory(t, robot.home + S[:, None] * u, S_dot[:, None] * u, S_ddot[:, None] * u)
+        try:
+            result = run_pipeline("loop-closure", robot, path)
+        except UnreachableError:
+            continue
+        checked += 1
+        cond = float(np.max(result.extra["path_cond"]))
+        worst_cond = max(worst_cond, cond)
+        exact = _extended(robot, path.position, path.velocity, path.acceleration)
+        for name, ours, ref in zip(("theta", "omega", "alpha"), (result.theta, result.omega, result.alpha), exact):
+            error = np.max(np.abs(ours - ref).astype(float), axis=0)
+            peak = np.max(np.abs(ref).astype(float), axis=0)
+            bound = REFERENCE_ACCURACY.bound(name, cond, peak)
+            assert np.all(error <= bound), (name, cond, error, bound)
+            fixed = getattr(REFERENCE_ACCURACY, "abs_" + name)
+            fixed_broken += bool(np.any(error > fixed))
+    assert checked >= 30 and worst_cond > 1e3
+    assert fixed_broken > 0

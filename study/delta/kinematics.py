@@ -73,9 +73,16 @@ COND_FLAG = 30.0
 COND_LIMIT = 1e5
 
 
+def _real(x) -> np.ndarray:
+    """``x`` as a float array: float64, or numpy's extended ``longdouble`` when given one (the closed form
+    then runs in extended precision, the reference for its own roundoff; tests/test_loop_closure.py)."""
+    x = np.asarray(x)
+    return x if x.dtype == np.longdouble else np.asarray(x, dtype=float)
+
+
 def _loop_coefficients(robot: Robot, P: np.ndarray):
     """A, B, C of the loop-closure equation, each shape (..., 3) for P shape (..., 3)."""
-    P = np.asarray(P, dtype=float)
+    P = _real(P)
     u = P @ robot.e_r.T + robot.r_eff - robot.R
     w = P @ robot.e_t.T
     z = P[..., 2:3]
@@ -125,8 +132,8 @@ def branch_indicator(robot: Robot, P: np.ndarray, theta: np.ndarray) -> np.ndarr
 
 def forearm_vectors(robot: Robot, P: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """d_i = b_i - (P + r cos(delta) e_r,i), shape (..., 3, 3) [.., chain, xyz] (m)."""
-    P = np.asarray(P, dtype=float)
-    theta = np.asarray(theta, dtype=float)
+    P = _real(P)
+    theta = _real(theta)
     tip = robot.a + robot.L * (np.cos(theta)[..., None] * robot.e_r - np.sin(theta)[..., None] * E_Z)
     return tip - (P[..., None, :] + robot.r_eff * robot.e_r)
 
@@ -141,7 +148,7 @@ def arm_rate_jacobian(robot: Robot, P: np.ndarray, theta: np.ndarray):
     J_P : ndarray, shape (..., 3, 3)
         Row i is d_i (m), so that omega_i = (d_i . v) / J_theta_i.
     """
-    theta = np.asarray(theta, dtype=float)
+    theta = _real(theta)
     d = forearm_vectors(robot, P, theta)
     db = robot.L * (-np.sin(theta)[..., None] * robot.e_r - np.cos(theta)[..., None] * E_Z)
     return np.einsum("...ij,...ij->...i", d, db), d
@@ -150,7 +157,7 @@ def arm_rate_jacobian(robot: Robot, P: np.ndarray, theta: np.ndarray):
 def arm_rates(robot: Robot, P: np.ndarray, theta: np.ndarray, v: np.ndarray) -> np.ndarray:
     """omega = dtheta/dt (rad/s), shape (..., 3), for platform velocity v (..., 3) (m/s)."""
     J_theta, J_P = arm_rate_jacobian(robot, P, theta)
-    return np.einsum("...ij,...j->...i", J_P, np.asarray(v, dtype=float)) / J_theta
+    return np.einsum("...ij,...j->...i", J_P, _real(v)) / J_theta
 
 
 def arm_accelerations(robot: Robot, P: np.ndarray, theta: np.ndarray, omega: np.ndarray, v: np.ndarray,
@@ -181,10 +188,10 @@ def arm_accelerations(robot: Robot, P: np.ndarray, theta: np.ndarray, omega: np.
     v, a : array_like, shape (..., 3)
         Platform velocity (m/s) and acceleration (m/s^2).
     """
-    theta = np.asarray(theta, dtype=float)
-    omega = np.asarray(omega, dtype=float)
-    v = np.asarray(v, dtype=float)
-    a = np.asarray(a, dtype=float)
+    theta = _real(theta)
+    omega = _real(omega)
+    v = _real(v)
+    a = _real(a)
     d = forearm_vectors(robot, P, theta)
     cos, sin = np.cos(theta)[..., None], np.sin(theta)[..., None]
     b_theta = robot.L * (-sin * robot.e_r - cos * E_Z)
@@ -202,7 +209,7 @@ def forward_kinematics(robot: Robot, theta: np.ndarray) -> np.ndarray:
     on spheres of radius Lf about the centres k_i = b_i - r cos(delta) e_r,i. Subtracting the sphere
     equations pairwise leaves a line; the root with the smaller z is the working (downward) assembly.
     """
-    theta = np.asarray(theta, dtype=float)
+    theta = _real(theta)
     k = robot.arm_tips(theta) - robot.r_eff * robot.e_r
     # |P - k_i|^2 = Lf^2 for i = 0, 1, 2  ->  2 (k_i - k_0) . P = |k_i|^2 - |k_0|^2, i = 1, 2
     M = 2.0 * (k[1:] - k[0])
@@ -369,7 +376,7 @@ def reachability(robot: Robot, P: np.ndarray):
     J_theta : ndarray, shape (..., 3)
         d . db/dtheta per chain.
     """
-    P = np.asarray(P, dtype=float)
+    P = _real(P)
     with np.errstate(all="ignore"):
         D = discriminant(robot, P)
         theta = inverse_kinematics(robot, P)

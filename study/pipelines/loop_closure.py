@@ -9,11 +9,24 @@ import time
 import numpy as np
 
 from study.delta.dynamics import reference_torques
-from study.delta.kinematics import arm_accelerations, arm_rates, forearm_vectors, inverse_kinematics
+from study.delta.kinematics import arm_accelerations, arm_rates, conditioning, forearm_vectors, inverse_kinematics
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
 from study.pipelines.result import PipelineResult
 from study.pipelines.spec import Accuracy, PipelineSpec, absolute
+
+
+#: What the reference promises: the fixed roundoff bounds, or, where larger, bounds that grow with the path's
+#: cond(dtheta/dP) (``Accuracy.cond_scaled``). Measured against the same closed form evaluated in numpy's
+#: 80-bit longdouble (tests/test_loop_closure.py), on 300 seeded random lines from home ending 1e-1 to
+#: 1e-9 m short of the boundary (cond 3.6 to 4.4e4), four laws: |dtheta| <= 0.98 eps cond,
+#: |domega| <= 0.54 eps cond^2 peak|omega|, |dalpha| <= 0.22 eps cond^3 peak|alpha|, and (the torques of
+#: the float64 dynamics on the float64 against the rounded 80-bit kinematics) |dtau| <= 0.15 eps cond^3
+#: peak|tau|: each promise is about 4 times the worst measured. At cond 9e4 the fixed bounds were broken
+#: (theta 1.5e-12, omega 2.5e-10, alpha 6e-7).
+REFERENCE_ACCURACY = Accuracy(abs_theta=1e-12, abs_omega=1e-11, abs_alpha=1e-9, abs_tau=1e-9,
+                              cond_scaled=(("theta", 4.0, 1.0), ("omega", 2.0, 2.0), ("alpha", 1.0, 3.0),
+                                           ("tau", 1.0, 3.0)))
 
 
 def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> PipelineResult:
@@ -35,8 +48,16 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> Pi
         tau = torques.tau
         extra = {f"tau_{term}": getattr(torques, term) for term in ("gravity", "inertia", "velocity")}
     elapsed = time.perf_counter() - start
+    # The promise on this path: the bounds of REFERENCE_ACCURACY at the path's largest condition number.
+    with np.errstate(all="ignore"):
+        cond = float(np.max(conditioning(robot, P, theta)[0])) if len(P) else 1.0
+    peaks = {"omega": omega, "alpha": alpha, "tau": tau}
+    promise = {q: np.asarray(REFERENCE_ACCURACY.bound(q, cond, None if q == "theta" else
+                                                       np.max(np.abs(peaks[q]), axis=0))).tolist()
+               for q in ("theta", "omega", "alpha", "tau") if q == "theta" or peaks[q] is not None}
     return PipelineResult("loop-closure", dict(variant), trajectory.t, theta, omega, P.copy(), residual,
-                          alpha=alpha, tau=tau, solve_seconds=elapsed, extra=extra)
+                          alpha=alpha, tau=tau, solve_seconds=elapsed, extra=extra,
+                          options={"max_cond": cond, "promise": promise})
 
 
 def describe(robot: Robot, variant: dict) -> dict:
@@ -50,8 +71,8 @@ SPEC = PipelineSpec(
     name="loop-closure", run=run, describe=describe, variants={}, label="loop closure", colour="black",
     summary="closed-form inverse kinematics and velocity Jacobian (the reference)", reference=True,
     quantities=("theta", "omega", "alpha", "tau"), sources=("study/pipelines/loop_closure.py", "study/delta/kinematics.py", "study/delta/dynamics.py"),
-    # closed forms evaluated in floating point: roundoff only
-    accuracy=Accuracy(abs_theta=1e-12, abs_omega=1e-11, abs_alpha=1e-9, abs_tau=1e-9),
+    # closed forms evaluated in floating point: roundoff only, and roundoff grows with the path's condition
+    accuracy=REFERENCE_ACCURACY,
     # it agrees with itself exactly; the tolerances only absorb roundoff of another BLAS or CPU (alpha of
     # order 10-100 rad/s^2 and tau of order 10 N m carry a few 1e-14 relative)
     tolerances=lambda variant: absolute(theta=1e-12, omega=1e-11, alpha=1e-10, tau=1e-10, residual=1e-12),

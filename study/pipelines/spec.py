@@ -14,6 +14,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from study.errors import VariantError
 
 #: Per-sample quantities a pipeline may compute, with their units (SI).
@@ -78,6 +80,33 @@ class Accuracy:
     rel_omega: float | None = None
     rel_alpha: float | None = None
     rel_tau: float | None = None
+    #: A promise that grows with the path's conditioning, per quantity: (quantity, k, p) states
+    #: |dq| <= k eps cond^p (theta, rad) or k eps cond^p x the chain's peak |q| (omega, alpha, tau), eps the
+    #: float64 machine epsilon and cond the path's largest cond(dtheta/dP); the bound that holds is the
+    #: larger of this and the fixed abs_/rel_ one (``bound``).
+    cond_scaled: tuple[tuple[str, float, float], ...] = ()
+
+    def bound(self, quantity: str, cond: float = 1.0, peak=None):
+        """The promise for ``quantity`` on a path of condition ``cond``, with the chains' peaks ``peak``
+        ((3,) or scalar; needed for relative bounds): a scalar or (3,) array, or None if nothing is stated."""
+        eps = float(np.finfo(float).eps)
+        candidates = []
+        if getattr(self, "abs_" + quantity, None) is not None:
+            candidates.append(np.asarray(getattr(self, "abs_" + quantity), dtype=float))
+        relative = getattr(self, "rel_" + quantity, None) if quantity != "theta" else None
+        if relative is not None and peak is not None:
+            candidates.append(relative * np.asarray(peak, dtype=float))
+        for name, k, power in self.cond_scaled:
+            if name != quantity:
+                continue
+            scaled = k * eps * float(cond) ** power
+            if quantity == "theta":
+                candidates.append(np.asarray(scaled))
+            elif peak is not None:
+                candidates.append(scaled * np.asarray(peak, dtype=float))
+        if not candidates:
+            return None
+        return np.maximum.reduce(np.broadcast_arrays(*candidates))
 
     def text(self) -> str:
         units = {"theta": "rad", "omega": "rad/s", "alpha": "rad/s^2", "tau": "N m"}
@@ -85,6 +114,8 @@ class Accuracy:
                  if getattr(self, "abs_" + q, None) is not None]
         parts += [f"|d{q}| < {getattr(self, 'rel_' + q):g} of peak" for q in ("omega", "alpha", "tau")
                   if getattr(self, "rel_" + q) is not None]
+        parts += [f"|d{q}| < {k:g} eps cond^{p:g}" + ("" if q == "theta" else " of peak") + " if larger"
+                  for q, k, p in self.cond_scaled]
         return ", ".join(parts) or "none stated"
 
 
