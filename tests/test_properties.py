@@ -29,7 +29,7 @@ from study.delta.kinematics import (arm_accelerations, arm_rates, check_reachabl
                                 inverse_kinematics)
 from study.delta.robot import LENGTH_KEYS, load_robot  # noqa: E402
 from study.pipelines import get_spec, run_pipeline  # noqa: E402
-from study.delta.trajectory import Trajectory, direction  # noqa: E402
+from study.delta.trajectory import LAWS, Trajectory, direction  # noqa: E402
 from study.delta.trajectory import line as trajectory_line  # noqa: E402
 
 BASE = load_robot()
@@ -258,3 +258,152 @@ def test_the_branch_case_above_the_base_plane(name):
         # theta compared modulo 2 pi (an arm beyond -pi is the same pose)
         result.theta = theta_ref + np.angle(np.exp(1j * (result.theta - theta_ref)))
         assert not violations(name, result, theta_ref, omega_ref, alpha_ref)
+
+
+# ---- every pipeline and variant, random starts, all laws, lines ending near the boundary ------------
+
+def _variants(name: str) -> list[dict]:
+    """Every combination of the variant values of pipeline ``name``."""
+    import itertools
+    spec = get_spec(name)
+    keys = list(spec.variants)
+    return [dict(zip(keys, values)) for values in itertools.product(*(spec.variants[k] for k in keys))]
+
+
+#: Every built-in pipeline with every combination of its variant values.
+PIPELINES = ("loop-closure", "simplified", "exudyn", "mujoco", "lumped-mass")
+CHOICES = {name: _variants(name) for name in PIPELINES}
+
+
+def _reachable_starts(robot, points_per_reach: int = 12) -> np.ndarray:
+    """The reachable points of the robot library's workspace grid (about 1e3 for the D3S-800)."""
+    from study.delta.library import workspace_grid
+    points, mask, _ = workspace_grid(robot, points_per_reach)
+    return points[mask]
+
+
+STARTS = _reachable_starts(BASE)
+#: Examples of the all-pipelines property per profile: a few in ``make test`` (seconds), the long
+#: profile's own count (300) in ``make property``.
+ANYWHERE_DEFAULT_EXAMPLES = 6
+
+
+def _exit_distance(robot, start: np.ndarray, u: np.ndarray) -> float:
+    """Distance from ``start`` along ``u`` to where the robot library first calls the line unreachable:
+    a march in 5 mm steps to the first unreachable point, then bisection to 1e-13 m."""
+    from study.delta.library import reachable_mask
+    step, s = 5e-3, 0.0
+    while s < 4.0 and reachable_mask(robot, start + (s + step) * u):
+        s += step
+    lo, hi = s, s + step
+    while hi - lo > 1e-13:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if reachable_mask(robot, start + mid * u) else (lo, mid)
+    return lo
+
+
+def _reference_torques(robot, trajectory, theta, omega, alpha):
+    from study.delta.dynamics import reference_torques
+    if robot.inertia is None:
+        return None
+    return reference_torques(robot, trajectory.position, trajectory.velocity, trajectory.acceleration, theta,
+                             omega, alpha).tau
+
+
+def _extended_reference(robot, trajectory):
+    """The closed form in numpy's extended longdouble: the reference of the reference."""
+    P, v, a = (np.asarray(x, dtype=np.longdouble) for x in (trajectory.position, trajectory.velocity,
+                                                           trajectory.acceleration))
+    theta = inverse_kinematics(robot, P)
+    omega = arm_rates(robot, P, theta, v)
+    alpha = arm_accelerations(robot, P, theta, omega, v, a)
+    return tuple(np.asarray(x, dtype=float) for x in (theta, omega, alpha)), (theta, omega, alpha)
+
+
+def promise_violations(name: str, result, reference: dict, cond: float) -> list[str]:
+    """What an ``ok`` result breaks of its stated accuracy, quantity by quantity (theta, omega, alpha, tau),
+    each against ``reference[q]`` (n, 3); the bound is ``Accuracy.bound`` at the path's ``cond``."""
+    accuracy = get_spec(name).stated_accuracy(result.variant)
+    out = []
+    for quantity in ("theta", "omega", "alpha", "tau"):
+        ours, ref = getattr(result, quantity), reference.get(quantity)
+        if ours is None or ref is None or accuracy is None:
+            continue
+        if not np.all(np.isfinite(ours)):
+            out.append(f"non-finite {quantity}")
+            continue
+        error = np.max(np.abs(ours - ref).astype(float), axis=0)
+        peak = np.max(np.abs(ref).astype(float), axis=0)
+        bound = accuracy.bound(quantity, cond, peak)
+        if bound is not None and not np.all(error <= bound):
+            i = int(np.argmax(error / np.maximum(bound, np.finfo(float).tiny)))
+            out.append(f"|d{quantity}| = {error[i]:.3g} on chain {i + 1} > {np.broadcast_to(bound, (3,))[i]:.3g} "
+                       f"(peak {peak[i]:.3g})")
+    return out
+
+
+def check_choice(pipeline, variant_index, start_index, start_offset, plan, elevation, law, gap_exponent, samples):
+    """One (pipeline, variant) on a line from a random reachable start that ends 10^-gap_exponent m short
+    of the boundary: ok within the promise for every quantity it returns, or a non-ok status, or a one-line
+    refusal."""
+    name, variant = pipeline, CHOICES[pipeline][variant_index % len(CHOICES[pipeline])]
+    robot = BASE
+    # a grid point moved by up to a third of the grid spacing (still reachable: checked below)
+    start = STARTS[start_index] + (np.asarray(start_offset) - 0.5) * 0.06
+    u = direction(math.radians(plan), math.radians(elevation))
+    length = _exit_distance(robot, start, u) - 10.0 ** -gap_exponent
+    assume(length > 1e-3)
+    duration = DT * (samples - 1)
+    trajectory = trajectory_line(robot, law, math.radians(plan), math.radians(elevation), speed=length / duration,
+                                 distance=length, duration=duration, dt=DT, start=start)
+    try:
+        conditioning = check_reachable(robot, trajectory)
+    except UnreachableError:
+        assume(False)
+    (theta, omega, alpha), extended = _extended_reference(robot, trajectory)
+    if name == "loop-closure":
+        # the reference against its own extended-precision evaluation (the torques: the float64 dynamics
+        # on the rounded extended kinematics)
+        reference = {"theta": extended[0], "omega": extended[1], "alpha": extended[2],
+                     "tau": _reference_torques(robot, trajectory, theta, omega, alpha)}
+    else:
+        reference = {"theta": theta, "omega": omega, "alpha": alpha,
+                     "tau": _reference_torques(robot, trajectory, theta, omega, alpha)}
+    try:
+        result = run_pipeline(name, robot, trajectory, variant)
+    except StudyError as exc:
+        event(f"{name} refused ({type(exc).__name__})")
+        assert "\n" not in str(exc), f"{name} {variant} refused in more than one line: {exc!r}"
+        return
+    if result.status != "ok":
+        event(f"{name} status {result.status}")
+        assert "\n" not in result.message
+        return
+    event(f"{name} ok: compared")
+    broken = promise_violations(name, result, reference, conditioning.max_cond)
+    assert not broken, (f"{name} {variant} said ok beyond its promise ({'; '.join(broken)}) on a {law} line from "
+                        f"{start.tolist()} at plan {plan} deg, elevation {elevation} deg, ending "
+                        f"{10.0 ** -gap_exponent:.3g} m short of the boundary, {samples} samples, "
+                        f"cond {conditioning.max_cond:.3g}")
+
+
+ANYWHERE = dict(pipeline=st.sampled_from(PIPELINES), variant_index=st.integers(0, 1000), start_index=st.integers(0, len(STARTS) - 1),
+                start_offset=st.tuples(*[st.floats(0.0, 1.0)] * 3), plan=st.floats(0.0, 360.0),
+                elevation=st.floats(-85.0, 85.0), law=st.sampled_from(LAWS), gap_exponent=st.floats(1.0, 9.0),
+                samples=st.integers(4, 12))
+
+
+#: A start far from home (the grid point nearest (0.2, 0.2, -0.56) m, where Gauss-Newton straight from home
+#: put an arm on its other branch) on a trapezoid line ending 0.1 m short of the boundary (cond < 30).
+FAR_FROM_HOME = dict(start_index=int(np.argmin(np.linalg.norm(STARTS - [0.2, 0.2, -0.56], axis=1))),
+                     start_offset=(0.5, 0.5, 0.5), plan=225.0, elevation=-45.0, law="trapezoid", gap_exponent=1.0,
+                     samples=8)
+
+
+@settings(SETTINGS, max_examples=300 if settings().max_examples >= 300 else ANYWHERE_DEFAULT_EXAMPLES)
+@given(**ANYWHERE)
+@example(pipeline="mujoco", variant_index=5, **FAR_FROM_HOME)  # method=projected, drive=arms
+@example(pipeline="mujoco", variant_index=4, **FAR_FROM_HOME)  # method=projected, drive=platform
+def test_every_pipeline_and_variant_keeps_its_word_anywhere(pipeline, variant_index, start_index, start_offset,
+                                                            plan, elevation, law, gap_exponent, samples):
+    check_choice(pipeline, variant_index, start_index, start_offset, plan, elevation, law, gap_exponent, samples)
