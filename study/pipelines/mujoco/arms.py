@@ -1,7 +1,7 @@
 """The arm-actuated robot of pipeline ``mujoco`` (``drive=arms``): build, consistent states, inverse
 torques, tracking.
 
-drive=arms (issue 12). The arms are driven along the closed-form angles of the path
+drive=arms. The arms are driven along the closed-form angles of the path
 (``study.delta.kinematics``: the drive's command, as a controller would compute it); the rest of the
 mechanism, free platform included, is MuJoCo's. At every sample a **consistent state** is assembled:
 qpos by Gauss-Newton on ``efc_pos`` over every non-arm coordinate, qvel from efc_J qvel = 0 and qacc from
@@ -14,6 +14,13 @@ the peak torque off, 51 N m left on the other coordinates); its inverse dynamics
 to match the RK4 integrator (google-deepmind/mujoco#1818), which is why the state is the assembled one,
 not the integrator's.
 
+The first sample is assembled by continuation from the home pose (``approach_arms``: the arms turned from
+theta = 0 to the command in steps of at most ``Options.approach_angle_step``), so that the free platform
+keeps the assembly mode of home; Gauss-Newton straight from home did not converge on some reachable
+starts (gap 0.2 m) and put the platform at its mirror pose on others. Every assembled pose is checked: each
+arm on the elbow-out branch of MuJoCo's own platform (``rig.wrong_branch``) and the platform within
+``Options.platform_accuracy`` of the path's P; else the status is ``inaccurate``.
+
 - ``method=projected``: theta, omega, alpha are the command; tau the inverse torques; ``platform`` and
   ``extra["platform_angles"]`` (the rotation vector of the free joint's quaternion, rad) are where
   MuJoCo's assembly puts the platform: the kinematic claim with the arms driven.
@@ -21,10 +28,11 @@ not the integrator's.
   driven by the inverse torques as feed-forward plus a weak servo on the command (``Options.tracking_kp``,
   ``tracking_kv``), both linear in time over each sample (activations with integrator dynamics, as the
   platform drive above); theta, omega, alpha = qpos, qvel, qacc of the hinges, tau = their
-  ``qfrc_actuator``. The status compares the motion with the command and the servo's torque with the
-  feed-forward (``_tracking_status``); ``extra["tau_servo"]`` is the servo's share.
+  ``qfrc_actuator``. The status compares the motion (theta, omega and alpha) with the command and the
+  servo's torque with the feed-forward (``_tracking_status``); ``extra["tau_servo"]`` is the servo's
+  share.
 
-Measured (``models/mujoco/README.md``): ``projected`` within 4e-12 of the chain's peak |tau| on
+Measured (``README.md`` here): ``projected`` within 4e-12 of the chain's peak |tau| on
 cycloidal lines and the pick-and-place cycle (roundoff), platform on the path to 2e-12 m, rotation 1e-13 rad;
 ``native`` within 2.4e-5 (lines) and 3.2e-4 (cycle) of the peak, platform rotation 1.8e-6 / 8.5e-6 rad.
 """

@@ -6,7 +6,7 @@ Two models (variant ``drive``), both from ``study.pipelines.mujoco.mjcf``:
   ``models/mujoco/d3s800_rig.xml``): gravity off, nominal inertias, the platform on three slides, driven
   along the path. It is the default because it is the pipeline's kinematic check and needs no masses (a
   robot file without ``[inertia]`` runs), and the committed baseline is its. It computes no torques.
-- ``drive=arms``: the robot with its masses (committed as ``models/mujoco/d3s800.xml``; issue 12): the
+- ``drive=arms``: the robot with its masses (committed as ``models/mujoco/d3s800.xml``): the
   mass model of ``robot.inertia`` as explicit inertials, gravity on, a free platform, the arms actuated
   at their hinges. It computes ``tau`` (below, "drive=arms").
 
@@ -35,34 +35,47 @@ Methods (variant ``method``):
 - ``projected``: *an exact kinematic solution, not a simulation*. At every sample the slides are set to
   the path and the other coordinates are solved by Gauss-Newton on MuJoCo's own constraint residuals
   ``efc_pos`` with its Jacobian ``efc_J`` (least squares: the rods make some rows redundant, and without
-  rods the forearm spins are a null space), then the velocities from ``efc_J qvel = 0``. ``alpha`` =
-  central differences of its rates (labelled in ``message``). It shares only the model with ``native``
-  and shows what the MJCF's geometry gives with the softness taken out.
+  rods the forearm spins are a null space), then the velocities from ``efc_J qvel = 0`` and the
+  accelerations from ``efc_J qacc = -d(efc_J)/dt qvel`` (``connect_bias``, MuJoCo's ``mj_jacDot``):
+  ``alpha`` is exact, not a difference of the rates (central differences at the sample interval were
+  6-33 % of the peak off on short rest-to-rest lines). It shares only the model with ``native`` and shows
+  what the MJCF's geometry gives with the softness taken out.
+
+Assembly at the start (both methods): by continuation from the home pose (``approach``), the platform
+moved from home to P(0) in steps of at most ``Options.approach_step``, so the pose keeps the branch and
+the assembly mode of home (Gauss-Newton straight from home to a start far from it could land an arm on
+its other branch, with every loop closed). MuJoCo's own pose is then checked at every sample against the
+elbow-out rule (``kinematics.branch_indicator`` of its theta and platform, ``wrong_branch``).
 
 Read-out: theta_i = qpos of hinge ``arm{i}`` (its axis is +e_t, so the angle is positive down, see
 ``study.pipelines.mujoco.mjcf``), omega_i = its qvel, the platform = qpos of ``platform_x/y/z`` + home. Per-sample
 ``residual`` = the largest anchor distance |p1 - p2| over all connects (m), from ``efc_pos``. Any MuJoCo
 warning (``data.warning``) or NaN is a SolverError; a model MuJoCo refuses is a one-line SolverError.
 
-Honest status (issue 16): ``status == "ok"`` promises |d theta| < ``Options.angle_accuracy`` and
-|d omega| < ``Options.rate_accuracy`` x the chain's peak |omega| against the exact kinematics of the
-path. At each sample the pipeline computes, from MuJoCo's own data, what its state implies:
+Honest status: ``status == "ok"`` promises |d theta| < ``Options.angle_accuracy``, |d omega| <
+``Options.rate_accuracy`` x the chain's peak |omega| and |d alpha| < ``Options.acceleration_accuracy`` x
+the chain's peak |alpha| against the exact kinematics of the path, with every arm on the path's branch.
+At each sample the pipeline computes, from MuJoCo's own data, what its state implies:
 
 - the violation it leaves: with J = ``efc_J`` split into the dependent (non-slide) and slide columns,
   the exact kinematics of the path P(t) satisfy J_dep dq_dep = efc_pos - J_slide dP (positions) and
   J_dep dqdot_dep = efc_vel - J_slide dv (rates), to first order, dP and dv the realised platform's
-  deviation from the path. The minimum-norm solution (SVD of J_dep, the same rank cut as
+  deviation from the path, and J_dep dqacc_dep = efc_J qacc + d(efc_J)/dt qvel - J_slide da
+  (accelerations; da the slides' acceleration against the path's). The minimum-norm solution (SVD of J_dep, the same rank cut as
   ``assemble``) gives the implied error of every arm angle and rate; its 1/sigma_min is the
   amplification near a singular pose (``cond`` per sample);
 - the predicted lag of the soft constraint: the impedance d leaves the regularizer R = (1 - d)/d A
   (MuJoCo documentation, "Computation: soft constraints"), so the connects deliver all but a fraction
   eps = (1 - d)/d of the constraint acceleration they must supply, and the reference dynamics
   (stiffness 1/timeconst^2 at dampratio 1) hold the resulting gap at eps timeconst^2 alpha: a lag of
-  eps timeconst^2 |alpha| in the angles and eps timeconst^2 |d alpha/dt| in the rates (alpha from
-  ``qacc``). Measured on the paper's path: predicted gap 3e-9 m for a measured 2.6e-9 m.
+  eps timeconst^2 |alpha| in the angles, eps timeconst^2 |d alpha/dt| in the rates and
+  eps timeconst^2 |d^2 alpha/dt^2| in the accelerations (alpha from ``qacc``). Measured on the paper's
+  path: predicted gap 3e-9 m for a measured 2.6e-9 m; predicted alpha error 1.47e-4 of the peak for a
+  true 1.47e-4 (cycloidal lines: 5.4-7.7e-5 for 5.3-7.6e-5).
 
 The status is ``inaccurate`` (message: the worst chain, sample, and the predicted error) when the sum of
-the two exceeds the promise at any sample. The peak |omega| is the pipeline's own.
+the two exceeds the promise at any sample, or when an arm is on its other branch. The peaks are the
+pipeline's own.
 """
 
 from __future__ import annotations
