@@ -402,6 +402,11 @@ FAR_FROM_HOME = dict(start_index=int(np.argmin(np.linalg.norm(STARTS - [0.2, 0.2
 
 @settings(SETTINGS, max_examples=300 if settings().max_examples >= 300 else ANYWHERE_DEFAULT_EXAMPLES)
 @given(**ANYWHERE)
+# Found by the long run: projected's warm start on this fast line (0.16 m in 3 ms) landed arm 2 whole turns
+# away (theta 16 pi off the closed form, the same pose) and said ok; the hinge angle is now taken within
+# pi of the last sample's.
+@example(pipeline="mujoco", variant_index=4, start_index=3, start_offset=(1.0, 0.0, 1.0), plan=285.0,
+         elevation=0.0, law="poly4567", gap_exponent=1.75, samples=4)
 @example(pipeline="mujoco", variant_index=5, **FAR_FROM_HOME)  # method=projected, drive=arms
 @example(pipeline="mujoco", variant_index=4, **FAR_FROM_HOME)  # method=projected, drive=platform
 def test_every_pipeline_and_variant_keeps_its_word_anywhere(pipeline, variant_index, start_index, start_offset,

@@ -304,6 +304,10 @@ def approach(delta: _Delta, position: np.ndarray, options: Options) -> None:
     steps = max(1, math.ceil(distance / options.approach_step))
     for s in range(1, steps + 1):
         assemble(delta, delta.home + (position - delta.home) * (s / steps), np.zeros(3), options)
+    # A hinge angle is periodic: the same pose, read in (-pi, pi] as the closed form reads it (on the way
+    # an arm may have turned by whole turns: 16 pi was seen far off axis); the path continues from there.
+    theta = d.qpos[delta.arm_qpos]
+    d.qpos[delta.arm_qpos] = np.angle(np.exp(1j * theta))
 
 
 def wrong_branch(robot: Robot, t: np.ndarray, P: np.ndarray, theta: np.ndarray) -> str:
@@ -515,6 +519,11 @@ def run_platform(robot: Robot, trajectory: Trajectory, variant: dict, options: O
             if k > 0:
                 _warm_start(m, d, t[k] - t[k - 1])
             assemble(delta, position[k], velocity[k], options)
+            if k > 0:
+                # A hinge angle is periodic: of the same pose, take the angle within pi of the last sample's
+                # (the closed form's continuity rule; a warm start on a fast path can land whole turns away)
+                last = qpos[k - 1, delta.arm_qpos]
+                d.qpos[delta.arm_qpos] += 2.0 * np.pi * np.round((last - d.qpos[delta.arm_qpos]) / (2.0 * np.pi))
             mujoco.mj_forward(m, d)
             # The exact acceleration from MuJoCo's Jacobian and its time derivative (not a difference of
             # the rates: central differences at the sample interval were 6-33 % of the peak off on short
