@@ -28,7 +28,7 @@ from study.errors import ParameterError, StudyError, UnreachableError  # noqa: E
 from study.delta.kinematics import (arm_accelerations, arm_rates, check_reachable, discriminant,  # noqa: E402
                                 inverse_kinematics)
 from study.delta.robot import LENGTH_KEYS, load_robot  # noqa: E402
-from study.pipelines import get_spec, run_pipeline  # noqa: E402
+from study.pipelines import get_spec, pipeline_names, run_pipeline  # noqa: E402
 from study.delta.trajectory import LAWS, Trajectory, direction  # noqa: E402
 from study.delta.trajectory import line as trajectory_line  # noqa: E402
 
@@ -271,7 +271,7 @@ def _variants(name: str) -> list[dict]:
 
 
 #: Every built-in pipeline with every combination of its variant values.
-PIPELINES = ("loop-closure", "simplified", "exudyn", "mujoco", "lumped-mass")
+PIPELINES = tuple(pipeline_names())
 CHOICES = {name: _variants(name) for name in PIPELINES}
 
 
