@@ -8,6 +8,31 @@ from study.pipelines.mujoco.mjcf import ModelSettings
 
 
 @dataclass(frozen=True)
+class ForwardSettings:
+    """``mode=forward`` (``study.pipelines.mujoco.forward``; measured numbers in README.md).
+
+    Attributes
+    ----------
+    timestep : float
+        Longest MuJoCo step (s) of the open-loop run; each sample interval takes a whole (even, with the
+        estimate) number of equal steps, and the connects' timeconst scales with it. 1.25e-4 s (8 steps a
+        millisecond): 2.0e-5 rad on the 0.5 s cycle, 2.2e-7 rad on a 0.3 s cycloidal line (README.md).
+    estimate : bool
+        Run the step-halving estimate (a second run at twice the timestep).
+    order : float
+        The convergence order p assumed by the estimate |y_h - y_2h| / (2^p - 1): measured first order on
+        the cycle (second on a single cycloidal line, where p = 1 over-estimates threefold), README.md.
+    gap_limit : float
+        Largest connect gap (m) along the run for status ``ok``.
+    """
+
+    timestep: float = 1.25e-4
+    estimate: bool = True
+    order: float = 1.0
+    gap_limit: float = 1e-6
+
+
+@dataclass(frozen=True)
 class Options:
     """Every setting of the pipeline (written into ``PipelineResult.options``).
 
@@ -44,6 +69,8 @@ class Options:
     inverse_residual_tolerance : float
         drive=arms: largest share of the motion's generalized force the reactions may leave unexplained
         (``inverse_torques``; measured 5e-14 with rods, 5e-12 without) before the status is ``inaccurate``.
+    forward : ForwardSettings
+        ``mode=forward`` only: its timestep, estimate and gap limit.
     """
 
     max_timestep: float = 1e-3
@@ -58,8 +85,10 @@ class Options:
     tracking_kp: float = 50.0
     tracking_kv: float = 1.0
     inverse_residual_tolerance: float = 1e-9
+    forward: ForwardSettings = field(default_factory=ForwardSettings)
 
     def to_dict(self) -> dict:
-        out = {k: v for k, v in asdict(self).items() if k != "model"}
+        out = {k: v for k, v in asdict(self).items() if k not in ("model", "forward")}
         out["model"] = self.model.to_dict()
+        out["forward"] = asdict(self.forward)
         return out

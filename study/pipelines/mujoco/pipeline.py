@@ -15,12 +15,13 @@ import numpy as np
 
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
-from study.errors import SolverError
+from study.errors import SolverError, VariantError
 from study.pipelines.mujoco.arms import _arm_residual, build_arms, run_arms
+from study.pipelines.mujoco.forward import run_forward
 from study.pipelines.mujoco.options import Options
 from study.pipelines.mujoco.rig import build, constraint_residual, run_platform
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import Accuracy, PipelineSpec, relative
+from study.pipelines.spec import MODES, Accuracy, PipelineSpec, mode_quantities, relative
 
 __all__ = ["Options", "VARIANTS", "SPEC", "run", "describe", "stated_accuracy"]
 
@@ -33,7 +34,17 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     # platform first: the slide-driven kinematic rig is the pipeline's kinematic check (gravity off, no
     # masses needed, the committed baseline); arms is the robot with its masses (torques).
     "drive": ("platform", "arms"),
+    # inverse first: the motion in, the torques out; forward: drive=arms under the reference torques
+    # (``forward``), open loop.
+    "mode": MODES,
 }
+
+
+def check_combination(variant) -> None:
+    """mode=forward is the arm-actuated robot integrated by MuJoCo: drive=arms, method=native only."""
+    if variant.get("mode") == "forward" and (variant.get("drive") != "arms" or variant.get("method") != "native"):
+        raise VariantError("mujoco: mode=forward needs drive=arms and method=native (the torque-driven robot "
+                           "integrated by MuJoCo)")
 
 
 def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options | None = None) -> PipelineResult:
@@ -50,6 +61,8 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options | 
     options = options or Options()
     if trajectory.n < 2:
         raise SolverError("mujoco: the trajectory needs at least two samples (one time step)")
+    if variant.get("mode", "inverse") == "forward":
+        return run_forward(robot, trajectory, variant, options, stated_accuracy(variant))
     if variant.get("drive", "platform") == "arms":
         return run_arms(robot, trajectory, variant, options)
     return run_platform(robot, trajectory, variant, options)
@@ -98,6 +111,10 @@ def describe(robot: Robot, variant: dict) -> dict:
                      "numpy.linalg.matrix_rank")}
 
 
+#: What ``ok`` promises in mode=forward at ``ForwardSettings`` defaults (README.md: measured).
+FORWARD_ACCURACY = Accuracy(abs_theta=1e-4, rel_omega=1e-3, rel_alpha=1e-3)
+
+
 def stated_accuracy(variant) -> Accuracy:
     """What ``status == "ok"`` promises per variant (``Options`` defaults).
 
@@ -107,6 +124,8 @@ def stated_accuracy(variant) -> Accuracy:
     1 ms samples, models/mujoco/README.md).
     """
     options = Options()
+    if variant.get("mode") == "forward":
+        return FORWARD_ACCURACY
     accuracy = Accuracy(abs_theta=options.angle_accuracy, rel_omega=options.rate_accuracy, rel_alpha=1e-3)
     # the torque reference is the study's mass model with its rods: without them the model is another
     # mechanism, whose torques are reported (their difference is the rods' share) but not promised
@@ -120,8 +139,10 @@ SPEC = PipelineSpec(
     summary="an MJCF Delta with equality constraints, in MuJoCo",
     # tau: drive=arms only (drive=platform has no masses: its tau stays None, its torque metrics NaN)
     quantities=("theta", "omega", "alpha", "tau"), packages=("mujoco",),
+    variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")), check=check_combination,
     sources=("study/pipelines/mujoco/pipeline.py", "study/pipelines/mujoco/options.py",
-             "study/pipelines/mujoco/rig.py", "study/pipelines/mujoco/arms.py", "study/pipelines/mujoco/mjcf.py"),
+             "study/pipelines/mujoco/rig.py", "study/pipelines/mujoco/arms.py", "study/pipelines/mujoco/mjcf.py",
+             "study/pipelines/mujoco/forward.py", "study/delta/forward.py", "study/delta/dynamics.py"),
     accuracy=stated_accuracy,
     # a soft-constraint time stepper: errors move with the engine's solver details; 5 % with a floor
     tolerances=lambda variant: relative(5e-2, 1e-7),

@@ -1,0 +1,168 @@
+"""``mujoco:mode=forward``: the arm-actuated robot (``drive=arms``) under the reference motor torques, open loop.
+
+The model is the one of ``arms`` (``mjcf.robot_xml(drive="arms", feedforward=True)``: the study's mass
+model, a free platform, the loops closed by soft ``connect`` equalities) with the arm servos switched off
+(kp = kv = 0): the only actuation is the feed-forward torque, no feedback of any kind. The torque is the
+reference's along the path's law (``study.delta.forward.PathTorque``, the law at any time, no
+interpolation of samples), given to MuJoCo as the activation of the ``feedforward{i}`` actuators (force =
+act, d act/dt = ctrl): at every MuJoCo step act is set to tau(t_j) and ctrl to the slope to tau(t_j + h),
+so the torque is exactly linear over each step (RK4 integrates a constant ctrl exactly) and exact at the
+step ends.
+
+The initial state is assembled at the path's start by ``arms.assemble_arms`` (Gauss-Newton on the gaps
+over every non-arm coordinate, velocities from efc_J qvel = 0) at the closed-form theta, omega of the
+first sample. Then MuJoCo's own integrator (the model's, RK4) runs at ``ForwardSettings.timestep``; the
+connects stay soft (timeconst = ``Options.timeconst_steps`` x timestep), so the loops open by a gap that
+shrinks with the timestep and the motion lags the rigid one (module README: measured).
+
+Outputs per sample: theta, omega, alpha = the hinges' qpos, qvel, qacc (``mj_forward`` at the sample,
+the torque of that time applied); ``platform`` the free joint's position; ``residual`` the largest connect
+gap |efc_pos| (m). tau is the input, not a result: ``extra["tau_input"]``.
+
+Status, from the run's own indicators (never assumed):
+
+- a step-halving estimate: the same run at twice the timestep (its softness scaled with it, as the
+  pipeline does). The error of soft constraints and of the torque's linear interpolation is first order
+  and second order in the timestep; the divisor ``ForwardSettings.order`` assumes the order measured
+  (README), and the estimate |y_h - y_2h| / (2^p - 1) is compared with the stated accuracy
+  (``study.delta.forward.estimate_status``);
+- the largest connect gap against ``ForwardSettings.gap_limit``;
+- any MuJoCo warning or non-finite state: ``non-finite`` (no result is claimed).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+
+from study.delta.dynamics import require_inertia
+from study.delta.forward import PathTorque, estimate_status, reference_motion
+from study.delta.robot import Robot
+from study.delta.trajectory import Trajectory
+from study.errors import SolverError
+from study.pipelines.mujoco.arms import _rotation_vector, assemble_arms, build_arms
+from study.pipelines.mujoco.options import ForwardSettings, Options
+from study.pipelines.result import PipelineResult
+
+LABEL = ("arm-actuated robot under the reference torques (feed-forward only, servos off), MuJoCo's RK4 from "
+         "the assembled start; tau is the input (extra['tau_input'])")
+
+
+def _steps_per_sample(dt: float, timestep: float) -> int:
+    """Whole number of MuJoCo steps per sample interval dt (s), the step at most ``timestep``."""
+    return max(1, int(np.ceil(dt / timestep * (1.0 - 1e-12))))
+
+
+def simulate(robot: Robot, trajectory: Trajectory, rods: bool, options: Options, steps: int) -> dict:
+    """One open-loop run with ``steps`` MuJoCo steps per sample interval.
+
+    Returns
+    -------
+    dict
+        ``theta``, ``omega``, ``alpha`` (n, 3), ``qpos`` (n, nq), ``gap`` (n,) m, ``tau`` (n, 3) N m (the
+        input at the samples), ``timestep`` s, ``initial_gap`` m, ``failed`` (None or a one-line reason).
+    """
+    t = trajectory.t
+    n = trajectory.n
+    dt = trajectory.dt
+    timestep = dt / steps
+    # servos off: the activation-driven position servo gives kp (act - theta) - kv omega = 0 at kp = kv = 0
+    model_options = replace(options, tracking_kp=0.0, tracking_kv=0.0, max_timestep=timestep)
+    delta = build_arms(robot, rods=rods, options=model_options, dt=dt, feedforward=True)
+    m, d = delta.model, delta.data
+    torque = PathTorque(robot, trajectory, rods=rods)
+    theta0, omega0, alpha0 = (x[0] for x in reference_motion(robot, trajectory.position[:1],
+                                                             trajectory.velocity[:1], trajectory.acceleration[:1]))
+    assemble_arms(delta, theta0, omega0, alpha0, options)
+    initial_gap = float(np.max(np.abs(d.efc_pos[:delta.rows])))
+    # the torque at every step end, in one vectorised call of the reference (n - 1) * steps + 1 times
+    t_steps = t[0] + timestep * np.arange((n - 1) * steps + 1)
+    t_steps[::steps] = t  # the sample times exactly
+    tau_steps = np.asarray(torque(t_steps), dtype=float).reshape(len(t_steps), 3)
+    if not np.isfinite(tau_steps).all():
+        raise SolverError("mujoco: the reference torques along the path are not finite")
+    slopes = np.diff(tau_steps, axis=0) / np.diff(t_steps)[:, None]
+    servo_act = m.actuator_actadr[delta.servo]
+    feed_act = m.actuator_actadr[delta.feedforward]
+    theta, omega, alpha = (np.empty((n, 3)) for _ in range(3))
+    qpos = np.empty((n, m.nq))
+    gap = np.empty(n)
+    failed = None
+    d.time = t[0]
+    d.ctrl[delta.servo] = 0.0
+    for j in range(len(t_steps)):
+        d.act[servo_act] = 0.0
+        d.act[feed_act] = tau_steps[j]
+        if j < len(slopes):
+            d.ctrl[delta.feedforward] = slopes[j]
+        if j % steps == 0:
+            k = j // steps
+            mujoco.mj_forward(m, d)
+            qpos[k] = d.qpos
+            theta[k] = d.qpos[delta.arm_qpos]
+            omega[k] = d.qvel[delta.arm_dof]
+            alpha[k] = d.qacc[delta.arm_dof]
+            gap[k] = np.max(np.linalg.norm(d.efc_pos[:delta.rows].reshape(-1, 3), axis=1))
+        if j == len(slopes):
+            break
+        mujoco.mj_step(m, d)
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+            failed = f"MuJoCo's state is not finite at t = {d.time:.6f} s"
+            break
+    warnings = [f"{mujoco.mjtWarning(i).name} ({w.number} times)" for i, w in enumerate(d.warning) if w.number]
+    if failed is None and warnings:
+        failed = f"MuJoCo warning {warnings[0]}"
+    return dict(theta=theta, omega=omega, alpha=alpha, qpos=qpos, gap=gap, tau=tau_steps[::steps].copy(),
+                timestep=float(m.opt.timestep), initial_gap=initial_gap, failed=failed, delta=delta)
+
+
+def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options: Options, accuracy) -> PipelineResult:
+    """``mode=forward`` (``drive=arms``): see the module docstring. ``accuracy`` is the promise of ``ok``."""
+    require_inertia(robot)
+    settings: ForwardSettings = options.forward
+    rods = variant.get("rods", "true") == "true"
+    n = trajectory.n
+    steps = _steps_per_sample(trajectory.dt, settings.timestep)
+    if settings.estimate and steps % 2:
+        steps += 1  # the coarse run takes exactly twice the step
+    start = time.perf_counter()
+    fine = simulate(robot, trajectory, rods, options, steps)
+    fine_seconds = time.perf_counter() - start
+    coarse = simulate(robot, trajectory, rods, options, steps // 2) if settings.estimate else None
+    solve = time.perf_counter() - start
+    record = dict(options.to_dict(), drive="arms", mode="forward", timestep=fine["timestep"], substeps=steps,
+                  label=LABEL, fine_seconds=fine_seconds)
+    nan = np.full((n, 3), np.nan)
+    failure = fine["failed"] or (coarse["failed"] if coarse is not None else None)
+    if failure is not None:
+        return PipelineResult("mujoco", dict(variant), trajectory.t.copy(), nan, nan.copy(), nan.copy(),
+                              np.full(n, np.nan), alpha=nan.copy(), status="non-finite",
+                              message=f"mujoco forward: {failure}", solve_seconds=solve, options=record)
+    theta, omega, alpha = fine["theta"], fine["omega"], fine["alpha"]
+    divisor = 2.0 ** settings.order - 1.0
+    if coarse is not None:
+        error_theta = np.abs(theta - coarse["theta"]) / divisor
+        error_omega = np.abs(omega - coarse["omega"]) / divisor
+        error_alpha = np.abs(alpha - coarse["alpha"]) / divisor
+        status, message = estimate_status(error_theta, error_omega, error_alpha, omega, alpha, accuracy,
+                                          f"mujoco forward step halving (timestep {fine['timestep']:.3g} s)")
+    else:
+        error_theta = error_omega = error_alpha = nan.copy()
+        status, message = "ok", ""
+    if status == "ok" and not np.max(fine["gap"]) <= settings.gap_limit:
+        k = int(np.argmax(fine["gap"]))
+        status, message = "inaccurate", (f"mujoco forward: connect gap {fine['gap'][k]:.2g} m > "
+                                         f"{settings.gap_limit:g} m at t = {trajectory.t[k]:.4f} s (soft constraints)")
+    delta = fine["delta"]
+    rotation = _rotation_vector(fine["qpos"][:, delta.platform_qpos + 3:delta.platform_qpos + 7])
+    extra = {"tau_input": fine["tau"], "error_theta": error_theta, "error_omega": error_omega,
+             "error_alpha": error_alpha, "platform_angles": rotation,
+             "platform_rotation": np.linalg.norm(rotation, axis=1)}
+    record.update(initial_gap=fine["initial_gap"], max_gap=float(np.max(fine["gap"])))
+    return PipelineResult("mujoco", dict(variant), trajectory.t.copy(), theta, omega,
+                          fine["qpos"][:, delta.platform_qpos:delta.platform_qpos + 3], fine["gap"], alpha=alpha,
+                          status=status, message=message or LABEL, solve_seconds=solve, options=record,
+                          extra=extra)
