@@ -82,7 +82,7 @@ from __future__ import annotations
 import math
 import time
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import exudyn as exu
 import numpy as np
@@ -90,11 +90,12 @@ from exudyn.itemInterface import SensorBody
 from exudyn.utilities import InertiaCylinder, RigidBodyInertia
 from scipy.linalg.lapack import dpotrf, dpotrs
 
-from study.errors import SolverError
+from study.errors import SolverError, VariantError
+from study.pipelines.exudyn.forward import ForwardSettings, run_forward
 from study.delta.kinematics import arm_accelerations, arm_rates, inverse_kinematics
 from study.delta.robot import E_Z, Robot
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import Accuracy, PipelineSpec, absolute, relative
+from study.pipelines.spec import MODES, Accuracy, PipelineSpec, absolute, mode_quantities, relative
 from study.delta.trajectory import Trajectory
 
 VARIANTS: dict[str, tuple[str, ...]] = {
@@ -108,6 +109,8 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     # prescribed by the closed form, the platform free (its position is Exudyn's; torques from the arm
     # drives' reactions).
     "drive": ("platform", "arms"),
+    # inverse first: the motion in, torques out; forward: the arms torque-driven, platform free (forward.py)
+    "mode": MODES,
 }
 
 #: Exudyn object types -> joint kind reported by ``describe``.
@@ -213,6 +216,7 @@ class Options:
     axial_inertia: float = 1e-9
     idle_spin_inertia: float = 1e-5
     platform_rotational_inertia: float = 1e-6
+    forward: ForwardSettings = field(default_factory=ForwardSettings)
 
 
 @contextmanager
@@ -911,6 +915,8 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict,
         Exudyn refused the model or a step did not converge (one line, Exudyn's own message).
     """
     options = options or Options()
+    if variant.get("mode") == "forward":
+        return run_forward(robot, trajectory, variant, options, options.forward, _accuracy(variant))
     rods = variant["rods"] == "true"
     projected = variant["velocity"] == "projected"
     n = trajectory.n
@@ -1066,7 +1072,21 @@ def describe(robot: Robot, variant: dict, options: Options | None = None) -> dic
     }
 
 
+#: What ``ok`` promises in mode=forward at ``ForwardSettings`` defaults (README.md: measured).
+FORWARD_ACCURACY = Accuracy(abs_theta=1e-6, rel_omega=1e-5, rel_alpha=1e-3)
+
+
+def _check(variant) -> None:
+    """mode=forward has its own drive (arm torques, platform free) and integrates the velocities as they
+    come: drive and velocity stay at their defaults there."""
+    if variant.get("mode") == "forward" and (variant.get("drive") != "platform" or variant.get("velocity") != "projected"):
+        raise VariantError("exudyn: mode=forward drives the arms by torques and does not project velocities; "
+                           "leave drive and velocity at their defaults")
+
+
 def _accuracy(variant: dict) -> Accuracy:
+    if variant.get("mode") == "forward":
+        return FORWARD_ACCURACY
     # What its indicator checks (Options.angle_accuracy, rate_accuracy, acceleration_accuracy; issues 4
     # and 11) with velocities and accelerations projected; the raw generalized-alpha rates carry an O(dt^2)
     # error and the raw accelerations an O(dt) one: their status reports it against the same figures.
@@ -1083,6 +1103,9 @@ def _tolerances(variant: dict):
     # rates' O(dt^2) error is deterministic: relative 1e-3.
     # Torques (N m, and of the chain's peak): measured ~6e-8 N m and ~4e-9 of peak, reproducible to
     # ~1e-11 N m between Newton settings; a decade below the stated 1e-6 of peaks of order 10 N m.
+    if variant.get("mode") == "forward":
+        # a fixed-step integration, deterministic to the Newton tolerance: a decade below the figures
+        return absolute(theta=1e-7, omega=1e-6, alpha=1e-4, tau=1e-7, residual=1e-9)
     if variant["velocity"] == "projected":
         return absolute(theta=1e-9, omega=1e-7, alpha=1e-6, tau=1e-7, residual=1e-9)
     return relative(1e-3, 1e-10)
@@ -1092,6 +1115,7 @@ SPEC = PipelineSpec(
     name="exudyn", run=run, describe=describe, variants=VARIANTS, label="Exudyn (typical model)",
     colour="tab:red", summary="the typical model with connecting rods, in Exudyn",
     quantities=("theta", "omega", "alpha", "tau"), packages=("exudyn",),
-    sources=("study/pipelines/exudyn/pipeline.py",),
+    variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")), check=_check,
+    sources=("study/pipelines/exudyn/pipeline.py", "study/pipelines/exudyn/forward.py", "study/delta/forward.py"),
     accuracy=_accuracy, tolerances=_tolerances,
 )

@@ -17,7 +17,8 @@ shrinks with the timestep and the motion lags the rigid one (module README: meas
 
 Outputs per sample: theta, omega, alpha = the hinges' qpos, qvel, qacc (``mj_forward`` at the sample,
 the torque of that time applied); ``platform`` the free joint's position; ``residual`` the largest connect
-gap |efc_pos| (m). tau is the input, not a result: ``extra["tau_input"]``.
+gap |efc_pos| (m). tau is the input, not a result: ``extra["tau_input"]``; ``extra["energy"]`` is MuJoCo's
+own total energy (J) at the samples, for a power balance tau . omega = dE/dt independent of the reference.
 
 Status, from the run's own indicators (never assumed):
 
@@ -39,7 +40,7 @@ import mujoco
 import numpy as np
 
 from study.delta.dynamics import require_inertia
-from study.delta.forward import PathTorque, estimate_status, reference_motion
+from study.delta.forward import PathTorque, _nodes, _steps_per_piece, estimate_status, reference_motion
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
 from study.errors import SolverError
@@ -51,61 +52,76 @@ LABEL = ("arm-actuated robot under the reference torques (feed-forward only, ser
          "the assembled start; tau is the input (extra['tau_input'])")
 
 
-def _steps_per_sample(dt: float, timestep: float) -> int:
-    """Whole number of MuJoCo steps per sample interval dt (s), the step at most ``timestep``."""
-    return max(1, int(np.ceil(dt / timestep * (1.0 - 1e-12))))
+def simulate(robot: Robot, trajectory: Trajectory, rods: bool, options: Options, timestep: float,
+             halve: bool = False) -> dict:
+    """One open-loop run, MuJoCo steps at most ``timestep`` (s) long, ending on every sample and every
+    break of the path's law (``halve``: the coarse run of the estimate, every piece in half the steps).
 
-
-def simulate(robot: Robot, trajectory: Trajectory, rods: bool, options: Options, steps: int) -> dict:
-    """One open-loop run with ``steps`` MuJoCo steps per sample interval.
+    The steps end on the law's breaks (segment ends of the cycle, trapezoid corners) because the torque has
+    a kink there (the cycloidal law's acceleration does): a step straddling it would read a linear ramp
+    that misses the kink by up to 1.6 N m at 1 ms steps on the cycle (measured), an error MuJoCo cannot see.
 
     Returns
     -------
     dict
         ``theta``, ``omega``, ``alpha`` (n, 3), ``qpos`` (n, nq), ``gap`` (n,) m, ``tau`` (n, 3) N m (the
-        input at the samples), ``timestep`` s, ``initial_gap`` m, ``failed`` (None or a one-line reason).
+        input at the samples), ``energy`` (n,) J (MuJoCo's potential + kinetic), ``timestep`` s, ``initial_gap`` m, ``failed`` (None or a one-line reason).
     """
     t = trajectory.t
     n = trajectory.n
-    dt = trajectory.dt
-    timestep = dt / steps
-    # servos off: the activation-driven position servo gives kp (act - theta) - kv omega = 0 at kp = kv = 0
-    model_options = replace(options, tracking_kp=0.0, tracking_kv=0.0, max_timestep=timestep)
-    delta = build_arms(robot, rods=rods, options=model_options, dt=dt, feedforward=True)
-    m, d = delta.model, delta.data
     torque = PathTorque(robot, trajectory, rods=rods)
+    nodes = _nodes(t, torque.breaks)
+    steps = _steps_per_piece(nodes, timestep, even=True)
+    if halve:
+        steps = steps // 2
+    # the step ends: every piece between nodes in equal steps; the longest sets the connects' softness
+    t_steps = np.concatenate([np.linspace(a, b, m + 1)[:-1] for a, b, m in zip(nodes[:-1], nodes[1:], steps)]
+                             + [nodes[-1:]])
+    is_sample = np.isin(t_steps, t)
+    nominal = float(np.max(np.diff(nodes) / steps))
+    # servos off: the activation-driven position servo gives kp (act - theta) - kv omega = 0 at kp = kv = 0
+    model_options = replace(options, tracking_kp=0.0, tracking_kv=0.0, max_timestep=nominal)
+    delta = build_arms(robot, rods=rods, options=model_options, dt=nominal, feedforward=True)
+    m, d = delta.model, delta.data
+    # MuJoCo's own energy (potential + kinetic, mj_energyPos / mj_energyVel in mj_forward): the power
+    # balance of the run, independent of the reference
+    m.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_ENERGY)
     theta0, omega0, alpha0 = (x[0] for x in reference_motion(robot, trajectory.position[:1],
                                                              trajectory.velocity[:1], trajectory.acceleration[:1]))
     assemble_arms(delta, theta0, omega0, alpha0, options)
     initial_gap = float(np.max(np.abs(d.efc_pos[:delta.rows])))
-    # the torque at every step end, in one vectorised call of the reference (n - 1) * steps + 1 times
-    t_steps = t[0] + timestep * np.arange((n - 1) * steps + 1)
-    t_steps[::steps] = t  # the sample times exactly
+    # the torque at every step end, in one vectorised call of the reference; one-sided at a kink is the
+    # same value (the torque is continuous)
     tau_steps = np.asarray(torque(t_steps), dtype=float).reshape(len(t_steps), 3)
     if not np.isfinite(tau_steps).all():
         raise SolverError("mujoco: the reference torques along the path are not finite")
-    slopes = np.diff(tau_steps, axis=0) / np.diff(t_steps)[:, None]
+    lengths = np.diff(t_steps)
+    slopes = np.diff(tau_steps, axis=0) / lengths[:, None]
     servo_act = m.actuator_actadr[delta.servo]
     feed_act = m.actuator_actadr[delta.feedforward]
     theta, omega, alpha = (np.empty((n, 3)) for _ in range(3))
     qpos = np.empty((n, m.nq))
     gap = np.empty(n)
+    energy = np.empty(n)
     failed = None
     d.time = t[0]
     d.ctrl[delta.servo] = 0.0
+    k = 0
     for j in range(len(t_steps)):
         d.act[servo_act] = 0.0
         d.act[feed_act] = tau_steps[j]
         if j < len(slopes):
             d.ctrl[delta.feedforward] = slopes[j]
-        if j % steps == 0:
-            k = j // steps
+            m.opt.timestep = lengths[j]  # shorter than nominal beside a break: the softness stays >= 4 steps
+        if is_sample[j]:
             mujoco.mj_forward(m, d)
             qpos[k] = d.qpos
             theta[k] = d.qpos[delta.arm_qpos]
             omega[k] = d.qvel[delta.arm_dof]
             alpha[k] = d.qacc[delta.arm_dof]
             gap[k] = np.max(np.linalg.norm(d.efc_pos[:delta.rows].reshape(-1, 3), axis=1))
+            energy[k] = d.energy[0] + d.energy[1]
+            k += 1
         if j == len(slopes):
             break
         mujoco.mj_step(m, d)
@@ -115,8 +131,9 @@ def simulate(robot: Robot, trajectory: Trajectory, rods: bool, options: Options,
     warnings = [f"{mujoco.mjtWarning(i).name} ({w.number} times)" for i, w in enumerate(d.warning) if w.number]
     if failed is None and warnings:
         failed = f"MuJoCo warning {warnings[0]}"
-    return dict(theta=theta, omega=omega, alpha=alpha, qpos=qpos, gap=gap, tau=tau_steps[::steps].copy(),
-                timestep=float(m.opt.timestep), initial_gap=initial_gap, failed=failed, delta=delta)
+    return dict(theta=theta, omega=omega, alpha=alpha, qpos=qpos, gap=gap, energy=energy,
+                tau=tau_steps[is_sample].copy(), timestep=nominal, steps=int(steps.sum()), initial_gap=initial_gap,
+                failed=failed, delta=delta)
 
 
 def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options: Options, accuracy) -> PipelineResult:
@@ -125,15 +142,12 @@ def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options: Op
     settings: ForwardSettings = options.forward
     rods = variant.get("rods", "true") == "true"
     n = trajectory.n
-    steps = _steps_per_sample(trajectory.dt, settings.timestep)
-    if settings.estimate and steps % 2:
-        steps += 1  # the coarse run takes exactly twice the step
     start = time.perf_counter()
-    fine = simulate(robot, trajectory, rods, options, steps)
+    fine = simulate(robot, trajectory, rods, options, settings.timestep)
     fine_seconds = time.perf_counter() - start
-    coarse = simulate(robot, trajectory, rods, options, steps // 2) if settings.estimate else None
+    coarse = simulate(robot, trajectory, rods, options, settings.timestep, halve=True) if settings.estimate else None
     solve = time.perf_counter() - start
-    record = dict(options.to_dict(), drive="arms", mode="forward", timestep=fine["timestep"], substeps=steps,
+    record = dict(options.to_dict(), drive="arms", mode="forward", timestep=fine["timestep"], steps=fine["steps"],
                   label=LABEL, fine_seconds=fine_seconds)
     nan = np.full((n, 3), np.nan)
     failure = fine["failed"] or (coarse["failed"] if coarse is not None else None)
@@ -160,7 +174,7 @@ def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options: Op
     rotation = _rotation_vector(fine["qpos"][:, delta.platform_qpos + 3:delta.platform_qpos + 7])
     extra = {"tau_input": fine["tau"], "error_theta": error_theta, "error_omega": error_omega,
              "error_alpha": error_alpha, "platform_angles": rotation,
-             "platform_rotation": np.linalg.norm(rotation, axis=1)}
+             "platform_rotation": np.linalg.norm(rotation, axis=1), "energy": fine["energy"]}
     record.update(initial_gap=fine["initial_gap"], max_gap=float(np.max(fine["gap"])))
     return PipelineResult("mujoco", dict(variant), trajectory.t.copy(), theta, omega,
                           fine["qpos"][:, delta.platform_qpos:delta.platform_qpos + 3], fine["gap"], alpha=alpha,

@@ -15,20 +15,20 @@ class ForwardSettings:
     ----------
     timestep : float
         Longest MuJoCo step (s) of the open-loop run; each sample interval takes a whole (even, with the
-        estimate) number of equal steps, and the connects' timeconst scales with it. 1.25e-4 s (8 steps a
-        millisecond): 2.0e-5 rad on the 0.5 s cycle, 2.2e-7 rad on a 0.3 s cycloidal line (README.md).
+        estimate) number of equal steps, ending on the law's breaks, and the connects' timeconst scales
+        with it. 2.5e-4 s: 9.7e-6 rad on the 0.5 s cycle (second order: 2.4e-6 at 1.25e-4 s), README.md.
     estimate : bool
         Run the step-halving estimate (a second run at twice the timestep).
     order : float
-        The convergence order p assumed by the estimate |y_h - y_2h| / (2^p - 1): measured first order on
-        the cycle (second on a single cycloidal line, where p = 1 over-estimates threefold), README.md.
+        The convergence order p assumed by the estimate |y_h - y_2h| / (2^p - 1): measured second order
+        (the torque linear over each step, the soft connects), README.md.
     gap_limit : float
         Largest connect gap (m) along the run for status ``ok``.
     """
 
-    timestep: float = 1.25e-4
+    timestep: float = 2.5e-4
     estimate: bool = True
-    order: float = 1.0
+    order: float = 2.0
     gap_limit: float = 1e-6
 
 
