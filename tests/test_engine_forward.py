@@ -23,9 +23,10 @@ def cycloidal_line(robot):
 
 
 def short_line(robot):
-    """A short, gentle cycloidal line (Exudyn's generalized-alpha costs ~6 ms a step: tests keep it short)."""
-    return line(robot, law="cycloidal", plan=math.radians(117), elevation=math.radians(20), distance=0.03,
-                duration=0.06)
+    """A short, gentle cycloidal line (Exudyn's generalized-alpha costs ~8 ms a step at its 6.25e-5 s
+    default: tests keep it short)."""
+    return line(robot, law="cycloidal", plan=math.radians(117), elevation=math.radians(20), distance=0.02,
+                duration=0.04)
 
 
 def cycle(robot):
@@ -33,9 +34,12 @@ def cycle(robot):
 
 
 def _work(t, tau, omega):
-    """W(t) = integral of tau . omega dt by the trapezoidal rule (J)."""
-    power = np.sum(tau * omega, axis=1)
-    return np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(t))])
+    """W(t) = integral of tau . omega dt by Simpson's rule on the samples (J): error ~ dt^4 / 180 of the
+    power's fourth derivative, ~1e-8 of the work on 1 ms samples of these paths (the trapezoidal rule's
+    dt^2 / 12 was 2e-3 of it on a 0.04 s line)."""
+    from scipy.integrate import cumulative_simpson
+
+    return cumulative_simpson(np.sum(tau * omega, axis=1), x=t, initial=0.0)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -71,11 +75,10 @@ def test_mujoco_forward_keeps_the_power_balance(robot):
     energy = result.extra["energy"]
     work = _work(trajectory.t, result.extra["tau_input"], result.omega)
     balance = energy - energy[0] - work
-    # the trapezoidal rule on 1 ms samples: error ~ dt^2 / 12 |d2P/dt2| T ~ 1e-6 * 1e5 / 12 * 0.3 ~ 3e-3 J at
-    # most (the power peaks at ~100 W and turns over in ~0.05 s); the work done is ~10 J: 1e-3 of it. A
-    # wrong sign or a missing torque shows at the size of the work itself.
+    # measured 2.8e-6 J against a work of 2.4 J (1.2e-6 of it: the run's own error and Simpson's rule); the
+    # bound 1e-5 of the work. A wrong sign or a missing torque shows at the size of the work itself.
     assert np.max(np.abs(work)) > 1.0
-    assert np.max(np.abs(balance)) <= 1e-3 * np.max(np.abs(work)) + 1e-3
+    assert np.max(np.abs(balance)) <= 1e-5 * np.max(np.abs(work))
 
 
 def test_mujoco_forward_beyond_its_promise_is_not_ok(robot):
@@ -108,7 +111,7 @@ def test_mujoco_forward_needs_the_arm_actuated_native_model(robot):
 # ---------------------------------------------------------------------------------------------------------
 # Exudyn
 # ---------------------------------------------------------------------------------------------------------
-def test_exudyn_forward_reproduces_the_reference_motion_on_a_line(robot):
+def test_exudyn_forward_reproduces_the_reference_motion_and_its_power_on_a_line(robot):
     pytest.importorskip("exudyn")
     trajectory = short_line(robot)
     reference = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"})
@@ -122,21 +125,16 @@ def test_exudyn_forward_reproduces_the_reference_motion_on_a_line(robot):
     assert np.max(result.residual) <= 1e-9  # index 3: the loops closed to the Newton tolerance
     true_error = np.abs(result.theta - reference.theta).max()
     assert true_error <= 2.0 * result.extra["error_theta"].max() + 1e-10
-
-
-def test_exudyn_forward_keeps_the_power_balance(robot):
-    """tau . omega = dE/dt along Exudyn's motion, E = T + U of the mass model at Exudyn's states (the
-    reference's mass matrix, not its integration or its torques' bias terms)."""
-    pytest.importorskip("exudyn")
-    trajectory = short_line(robot)
-    result = run_pipeline("exudyn", robot, trajectory, {"mode": "forward"})
+    # power balance tau . omega = dE/dt along Exudyn's motion, E = T + U of the mass model at Exudyn's states
+    # (the reference's mass matrix, not its integration nor its bias terms)
     M = mass_matrix(robot, result.theta)
     energy = kinetic_energy(M, result.omega) + potential_energy(robot, result.theta,
                                                                platform_positions(robot, result.theta))
     work = _work(trajectory.t, result.extra["tau_input"], result.omega)
     balance = energy - energy[0] - work
-    # trapezoidal rule on 1 ms samples over 0.06 s (error ~1e-5 of the work, measured) against a work of
-    # a few J: 1e-4 of it
+    # measured 3.7e-5 J against a work of 0.85 J (4.3e-5 of it: generalized-alpha at rho_inf = 0.9 dissipates
+    # a little; Simpson's rule is ~1e-6 of it, as in MuJoCo's balance); the bound 1e-4 of the work. A wrong
+    # torque sign or axis shows at the size of the work itself.
     assert np.max(np.abs(work)) > 0.1
     assert np.max(np.abs(balance)) <= 1e-4 * np.max(np.abs(work))
 
@@ -146,10 +144,32 @@ def test_exudyn_forward_beyond_its_promise_is_not_ok(robot):
     from study.pipelines.exudyn.forward import ForwardSettings
     from study.pipelines.exudyn.pipeline import Options
 
-    trajectory = short_line(robot)
-    # 1 ms steps (0.5 ms halves): estimated error above 1e-6 rad (measured, README)
+    # a fast 0.1 s line at 5e-4 s steps (1e-3 s for the estimate): 3.6e-5 rad off (measured), beyond 1e-6
+    trajectory = line(robot, law="cycloidal", plan=math.radians(117), elevation=math.radians(20), distance=0.2,
+                      duration=0.1)
+    reference = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"})
     result = run_pipeline("exudyn", robot, trajectory, {"mode": "forward"},
-                          Options(forward=ForwardSettings(step=1e-3)))
+                          Options(forward=ForwardSettings(step=5e-4)))
     assert result.status == "inaccurate" and "\n" not in result.message
+    assert np.abs(result.theta - reference.theta).max() > 1e-6  # the truth agrees with the indicator
     with pytest.raises(VariantError):
         get_spec("exudyn").resolve({"mode": "forward", "drive": "arms"})
+
+
+def test_exudyn_forward_on_the_cycle_steps_onto_the_breaks(robot):
+    """The cycle sampled at 2 ms, 1e-3 s steps, no estimate (the default 6.25e-5 s takes ~70 s: README).
+    Steps straddling the law's breaks (the torque's kinks) gave 3.4e-3 rad at 1e-3 s; ending on them, the
+    error is second order."""
+    pytest.importorskip("exudyn")
+    from study.pipelines.exudyn.forward import ForwardSettings
+    from study.pipelines.exudyn.pipeline import Options
+
+    trajectory = pick_and_place_cycle(robot, duration=0.5, dt=2e-3)
+    reference = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"})
+    result = run_pipeline("exudyn", robot, trajectory, {"mode": "forward"},
+                          Options(forward=ForwardSettings(step=1e-3, estimate=False)))
+    assert result.options["segments"] == 13  # 5 breaks, each between two samples: 2 x 5 + 3 runs
+    # second order from 4.2e-5 rad at 5e-4 s (measured): ~1.7e-4 rad; bound 3e-4, a tenth of the straddled
+    # breaks' 3.4e-3
+    assert np.abs(result.theta - reference.theta).max() <= 3e-4
+    assert np.max(result.residual) <= 1e-9

@@ -132,7 +132,7 @@ def _simulate(robot: Robot, trajectory: Trajectory, rods: bool, options, step: f
     for i in range(3):
         arm = model.bodies[f"arm{i + 1}"]
         e_t = robot.e_t[i].copy()
-        mbs.CreateTorque(name=f"tau{i + 1}", bodyNumber=arm, loadVector=[0.0, 0.0, 0.0], bodyFixed=False,
+        mbs.CreateTorque(name=f"tau{i + 1}", itemNumber=arm, loadVector=[0.0, 0.0, 0.0], bodyFixed=False,
                          show=False,
                          loadVectorUserFunction=lambda mbs, time, load, i=i, e_t=e_t: (table(time)[i] * e_t).tolist())
         acceleration_sensors.append(mbs.AddSensor(exu.itemInterface.SensorBody(
