@@ -6,10 +6,12 @@ as tau = M(theta) alpha + h(theta, omega): the ``inertia`` part is linear in alp
 ``velocity`` parts do not depend on it. Here M and h are written directly in joint space, in the
 Jacobian-transpose form of the same bodies (``_Model``, ``_terms``): every body's velocity is linear in
 omega, v = J omega, so M = sum m J'J (plus the arms' I_arm) and h = sum m J' (a at alpha = 0, minus
-gravity). This is a second evaluation of the reference's mass model, vectorised over states and cheap
-enough for an integrator (about 0.1 ms a state against 2 ms through ``reference_torques``); the tests
-check M alpha + h against ``reference_torques`` to roundoff, M against the kinetic energy, and the
-integration against a power balance.
+gravity). This is a second evaluation of the reference's mass model: vectorised over states in numpy
+(``mass_matrix``, ``bias``: 0.4 ms for one state, against 2 ms through ``reference_torques``) and the
+same formulas compiled for one state (``_state_kernel``, numba, cached on disk: the first run in a fresh
+clone compiles for ~30 s), which the RK4 loop calls. The tests check M alpha + h against
+``reference_torques`` to roundoff, M against the kinetic energy, the kernel against the numpy form, and
+the integration against a power balance.
 
 The state is the arm angles theta and rates omega (minimal coordinates). The platform P follows from the
 forward kinematics of theta (the lower assembly of the three spheres, as
@@ -20,10 +22,13 @@ the integration with one line (``UnreachableError``), no result.
 
 Integrators (``ForwardOptions.method``):
 
-- ``rk4``: the classical fourth-order Runge-Kutta method at a fixed step h that divides every output
-  interval; tau is asked for at t, t + h/2 and t + h only (so a torque known on a grid of spacing h/2 is
-  enough). Its error estimate is step halving: the run is repeated at 2 h and, with a global error
-  ~ c h^4, |y_h - y_2h| / 15 estimates the error of y_h (Richardson).
+- ``rk4``: the classical fourth-order Runge-Kutta method at a fixed step h that divides every piece
+  between output times and breaks (``forward(breaks=...)``: where the torque or its rate jumps, e.g. the
+  cycle's segment ends; a step across such a kink loses the method's order: on the 0.5 s cycle the
+  error was 1.4e-5 rad with kinks inside steps, 4.6e-10 with the steps ending on them, at 2.5e-4 s); tau
+  is asked for at the start (just inside it), middle and end (just inside) of every step, in one
+  vectorised call. Its error estimate is step halving: the run is repeated at 2 h and, with a global
+  error ~ c h^4, |y_h - y_2h| / 15 estimates the error of y_h (Richardson).
 - ``DOP853``: SciPy's eighth-order Dormand-Prince pair (``solve_ivp``) at ``rtol``, ``atol``; tau at any t.
   Its error estimate is the difference to a second run at tolerances ``estimate_factor`` times looser (an
   over-estimate of the tighter run's error when the error scales with the tolerance).
@@ -38,7 +43,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from numba import njit
@@ -75,6 +80,13 @@ class ForwardOptions:
         Run the second integration of the error estimate (step halving, or the looser DOP853 run).
     estimate_factor : float
         DOP853: the looser run's tolerances are this many times the given ones.
+    max_halvings : int
+        The pipelines' forward mode: while the step-halving estimate exceeds the stated accuracy, the run
+        is repeated at half the step, at most this many times (a 2 ms rest-to-rest move needs 1/4 of the
+        default step; the status reports the last run).
+    torque : callable or None
+        The pipelines' forward mode (``forward_along``): tau(t) for arrays of times, with ``breaks`` and a
+        ``label`` (``TableTorque``, ``PathTorque``); None: the reference torques along the path.
     """
 
     method: str = "rk4"
@@ -83,6 +95,14 @@ class ForwardOptions:
     atol: float = 1e-12
     estimate: bool = True
     estimate_factor: float = 1e3
+    max_halvings: int = 3
+    torque: object = None
+
+    def record(self) -> dict:
+        """The settings as plain values (the torque source by its label)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "torque"}
+        out["torque"] = torque_label(self.torque)
+        return out
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -92,6 +112,8 @@ class ForwardOptions:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
                     or value <= 0.0:
                 raise ParameterError(f"forward option {name} must be a positive number, got {value!r}")
+        if isinstance(self.max_halvings, bool) or not isinstance(self.max_halvings, int) or self.max_halvings < 0:
+            raise ParameterError(f"forward option max_halvings must be a whole number >= 0, got {self.max_halvings!r}")
 
 
 @dataclass
@@ -190,9 +212,9 @@ class _Model:
 
 
 def _forward_kinematics(model, theta: np.ndarray) -> np.ndarray:
-    """P (n, 3) for theta (n, 3) (``model``: a ``_Model`` or a ``Robot``): the lower intersection of the spheres |P - k_i| = Lf about
-    k_i = b_i - r cos(delta) e_r,i (``kinematics.forward_kinematics``, vectorised over the states).
-    NaN where there is no assembly."""
+    """P (n, 3) for theta (n, 3) (``model``: a ``_Model`` or a ``Robot``): the lower intersection of the
+    spheres |P - k_i| = Lf about k_i = b_i - r cos(delta) e_r,i (``kinematics.forward_kinematics``,
+    vectorised over the states). NaN where there is no assembly."""
     c, s = np.cos(theta)[..., None], np.sin(theta)[..., None]
     k = model.a + model.L * (c * model.e_r - s * E_Z) - model.r_eff * model.e_r  # (n, 3, 3)
     # |P - k_i|^2 = Lf^2, pairwise differences: 2 (k_j - k_0) . P = |k_j|^2 - |k_0|^2, j = 1, 2
@@ -665,6 +687,7 @@ def forward(robot: Robot, tau_of_t: Callable[[np.ndarray], np.ndarray], t_span: 
     theta, omega, work = y[:, :3], y[:, 3:6], y[:, 6]
     tau = np.asarray(tau_of_t(t_out), dtype=float).reshape(len(t_out), 3)
     alpha, M, P = _outputs(f.model, theta, omega, tau)
+    f.count += len(t_out) * (2 if y_coarse is not None else 1)  # the outputs' evaluations
     if y_coarse is not None:
         y_coarse = y_coarse[is_output]
         error = np.abs(y - y_coarse) / divisor
@@ -676,7 +699,7 @@ def forward(robot: Robot, tau_of_t: Callable[[np.ndarray], np.ndarray], t_span: 
     return ForwardResult(t=t_out, theta=theta, omega=omega, alpha=alpha, P=P, tau=tau, success=True,
                          message="", n_evaluations=f.count, error_theta=error_theta, error_omega=error_omega,
                          error_alpha=error_alpha, energy_error=energy - energy[0] - work, energy=energy,
-                         work=work, options={**asdict(options), **solver})
+                         work=work, options={**options.record(), **solver})
 
 
 def _outputs(model: _Model, theta: np.ndarray, omega: np.ndarray, tau: np.ndarray):
@@ -760,12 +783,15 @@ def reference_motion(robot: Robot, P: np.ndarray, V: np.ndarray, A: np.ndarray):
 
 
 class PathTorque:
-    """tau(t): the reference torques of the mass model along a path's motion law, at any times.
+    """tau(t): the reference torques of the mass model along a path's motion law, at any times (the
+    ``--torque reference`` of ``delta-study simulate``).
 
     ``tau = reference_torques(P(t), V(t), A(t), theta, omega, alpha)`` with theta, omega, alpha in closed
     form from the law evaluated at t (``path_motion``): no interpolation between samples. ``breaks`` are
     the law's.
     """
+
+    label = "reference"
 
     def __init__(self, robot: Robot, trajectory: Trajectory, rods: bool = True):
         self.robot, self.rods = robot, rods
@@ -787,9 +813,10 @@ def start_state(robot: Robot, trajectory: Trajectory) -> tuple[np.ndarray, np.nd
 def forward_along(robot: Robot, trajectory: Trajectory, options: ForwardOptions | None = None,
                   rods: bool = True) -> ForwardResult:
     """The reference forward dynamics driven by the reference torques along a path (``PathTorque``: the
-    law evaluated at every stage time, no interpolation), from the path's start at its initial rates,
-    output at the path's samples."""
-    torque = PathTorque(robot, trajectory, rods=rods)
+    law evaluated at every stage time, no interpolation) or by ``options.torque``, from the path's start at
+    its initial rates, output at the path's samples."""
+    options = options or ForwardOptions()
+    torque = options.torque if options.torque is not None else PathTorque(robot, trajectory, rods=rods)
     theta0, omega0 = start_state(robot, trajectory)
     t = trajectory.t
     return forward(robot, torque, (t[0], t[-1]), theta0, omega0, options, t_eval=t, breaks=torque.breaks,
@@ -800,19 +827,99 @@ def estimate_status(error_theta: np.ndarray, error_omega: np.ndarray, error_alph
                     omega: np.ndarray, alpha: np.ndarray, accuracy, what: str) -> tuple[str, str]:
     """Status and one-line message of a forward run from its own error estimate against the stated
     ``accuracy`` (``Accuracy``: abs_theta, rel_omega, rel_alpha; the peaks are the run's own)."""
+    def of_peak(error, value):
+        # per chain: the largest error over the run's own peak (a chain at rest with no error: 0)
+        error, peak = np.max(error, axis=0), np.max(np.abs(value), axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return float(np.max(np.where(error == 0.0, 0.0, error / peak)))
+
     checks = []
-    with np.errstate(invalid="ignore", divide="ignore"):
-        if accuracy.abs_theta is not None:
-            checks.append(("theta", float(np.max(error_theta)), accuracy.abs_theta, "rad"))
-        if accuracy.rel_omega is not None:
-            checks.append(("omega", float(np.max(np.max(error_omega, axis=0) / np.max(np.abs(omega), axis=0))),
-                           accuracy.rel_omega, "of peak"))
-        if accuracy.rel_alpha is not None:
-            checks.append(("alpha", float(np.max(np.max(error_alpha, axis=0) / np.max(np.abs(alpha), axis=0))),
-                           accuracy.rel_alpha, "of peak"))
+    if accuracy.abs_theta is not None:
+        checks.append(("theta", float(np.max(error_theta)), accuracy.abs_theta, "rad"))
+    if accuracy.rel_omega is not None:
+        checks.append(("omega", of_peak(error_omega, omega), accuracy.rel_omega, "of peak"))
+    if accuracy.rel_alpha is not None:
+        checks.append(("alpha", of_peak(error_alpha, alpha), accuracy.rel_alpha, "of peak"))
     for name, value, bound, unit in checks:
         if not np.isfinite(value):
             return "non-finite", f"{what}: the error estimate of {name} is not finite"
         if value > bound:
             return "inaccurate", f"{what}: estimated {name} error {value:.2g} {unit} > the stated {bound:g}"
     return "ok", ""
+
+
+def torque_label(torque) -> str:
+    """How a forward run's torque source names itself (``reference`` when none is given)."""
+    return "reference" if torque is None else str(getattr(torque, "label", type(torque).__name__))
+
+
+#: Largest torque file read (bytes): a row "t,tau1,tau2,tau3" of full-precision floats is ~80 bytes, so
+#: 32 MiB holds ~400 000 rows (a tidy run output, one row per chain, ~130 000 samples).
+TORQUE_MAX_BYTES = 32 * 2**20
+
+
+class TableTorque:
+    """tau(t) from samples (t_k, tau_k): linear between them (a torque file gives nothing finer), every
+    sample time a break (the steps end there, so each step integrates one linear piece), refused outside
+    [t_0, t_last] (no extrapolation)."""
+
+    def __init__(self, t: np.ndarray, tau: np.ndarray, label: str = "table"):
+        self.t = np.asarray(t, dtype=float)
+        self.tau = np.asarray(tau, dtype=float)
+        self.breaks = list(self.t[1:-1])
+        self.label = label
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        slack = 1e-9 * (self.t[-1] - self.t[0])
+        if t.min() < self.t[0] - slack or t.max() > self.t[-1] + slack:
+            raise ParameterError(f"torque {self.label} covers t = {self.t[0]:g} .. {self.t[-1]:g} s, not "
+                                 f"{t.min():g} .. {t.max():g} s (no extrapolation)")
+        return np.stack([np.interp(t, self.t, self.tau[:, i]) for i in range(3)], axis=1)
+
+
+def read_torque_csv(path: str, max_bytes: int = TORQUE_MAX_BYTES) -> TableTorque:
+    """A torque file: a CSV with a header and either the columns t, tau1, tau2, tau3 (s, N m; one row per
+    sample) or the columns t, chain, tau of a ``delta-study run`` output (one row per sample and chain
+    1..3). t strictly increasing, every value finite, at least 2 samples; a one-line ParameterError naming
+    the file otherwise."""
+    import csv
+    import io as _io
+
+    from study.io import read_bounded_text
+
+    text = read_bounded_text(path, "torque file", max_bytes)
+    rows = [row for row in csv.reader(_io.StringIO(text)) if row and any(cell.strip() for cell in row)]
+    if not rows:
+        raise ParameterError(f"torque file {path!r} is empty (need a header t,tau1,tau2,tau3 and samples)")
+    header = [cell.strip().lower() for cell in rows[0]]
+    wide = all(c in header for c in ("t", "tau1", "tau2", "tau3"))
+    tidy = all(c in header for c in ("t", "chain", "tau"))
+    if not (wide or tidy):
+        raise ParameterError(f"torque file {path!r} needs the columns t,tau1,tau2,tau3 or t,chain,tau (a run "
+                             f"output), got {','.join(header)}")
+    names = ("t", "tau1", "tau2", "tau3") if wide else ("t", "chain", "tau")
+    columns = [header.index(c) for c in names]
+    values = np.empty((len(rows) - 1, len(names)))
+    for k, row in enumerate(rows[1:]):
+        try:
+            values[k] = [float(row[j]) for j in columns]
+        except (IndexError, ValueError):
+            raise ParameterError(f"torque file {path!r} line {k + 2}: a value is missing or not a number") from None
+        if not np.isfinite(values[k]).all():
+            raise ParameterError(f"torque file {path!r} line {k + 2} has a NaN or infinite value")
+    if wide:
+        t, tau = values[:, 0], values[:, 1:4]
+    else:
+        chains = np.tile([1.0, 2.0, 3.0], len(values) // 3)
+        ordered = len(values) % 3 == 0 and np.array_equal(values[:, 1], chains)
+        same_t = np.all(values[0::3, 0] == values[1::3, 0]) and np.all(values[0::3, 0] == values[2::3, 0])
+        if not (ordered and same_t):
+            raise ParameterError(f"torque file {path!r}: a run output needs chains 1, 2, 3 at every t, in order")
+        t, tau = values[0::3, 0], values[:, 2].reshape(-1, 3)
+    if len(t) < 2:
+        raise ParameterError(f"torque file {path!r} has {len(t)} samples, fewer than 2")
+    if not np.all(np.diff(t) > 0):
+        k = int(np.argmax(~(np.diff(t) > 0)))
+        raise ParameterError(f"torque file {path!r}: t is not strictly increasing after t = {t[k]:g} s")
+    return TableTorque(t, tau, label=f"file {path}")

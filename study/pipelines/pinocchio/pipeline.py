@@ -22,12 +22,13 @@ the stated accuracy.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from study.delta.dynamics import require_inertia
-from study.delta.forward import PathTorque, _nodes, _stage_times, _steps_per_piece, estimate_status
+from study.delta.forward import (PathTorque, _nodes, _stage_times, _steps_per_piece, estimate_status,
+                                 torque_label)
 from study.delta.kinematics import forearm_vectors
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
@@ -56,6 +57,9 @@ class PinocchioOptions:
         even number of equal steps (the coarse run of the estimate takes twice the step).
     estimate : bool
         Forward mode: run the step-halving estimate (a second run at twice the step).
+    max_halvings : int
+        Forward mode: while the run misses its stated accuracy (``inaccurate``), repeat it at half the step,
+        at most this many times.
     Kp, Kd : float
         Baumgarte gains of the constraints (1/s^2, 1/s): the constraint acceleration is
         J a + J' v = -Kd J v - Kp gap, damping the drift of the integrated gaps (critically damped at
@@ -65,6 +69,9 @@ class PinocchioOptions:
         iterations (the KKT system is solved with mu and refined; 20 iterations reach roundoff here).
     gap_limit : float
         Forward mode: largest ball-joint gap (m) along the run for status ``ok``.
+    torque : callable or None
+        Forward mode: tau(t) with ``breaks`` and ``label`` (``study.delta.forward.TableTorque``); None: the
+        reference torques along the path.
     """
 
     newton_tol: float = 1e-13
@@ -72,12 +79,20 @@ class PinocchioOptions:
     cond_limit: float = 1e6
     step: float = 1e-4
     estimate: bool = True
+    max_halvings: int = 2
     Kp: float = 1e4
     Kd: float = 200.0
     prox_accuracy: float = 1e-14
     prox_mu: float = 1e-9
     prox_max_iter: int = 20
     gap_limit: float = 1e-10
+    torque: object = None
+
+    def record(self) -> dict:
+        """The settings as plain values (the torque source by its label)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "torque"}
+        out["torque"] = torque_label(self.torque)
+        return out
 
 
 #: What ``ok`` promises, by mode (measured numbers in README.md).
@@ -116,10 +131,10 @@ class _Solver:
         return pm.gap_jacobian(self.delta, self.data)
 
     def position(self, q: np.ndarray, P: np.ndarray):
-        """Newton on the 18 gaps with the platform at P: (q, largest gap (m), iterations, cond(J_u))."""
+        """Newton on the 18 gaps with the platform at P: (q, largest gap (m), iterations, cond(J_u), and the
+        gap Jacobian J (18, nv) at the solution)."""
         q = q.copy()
         q[self.delta.platform_q:self.delta.platform_q + 3] = P
-        cond = np.nan
         for iteration in range(self.options.newton_max_iter + 1):
             gap = self._gaps(q)
             worst = float(np.max(np.abs(gap)))
@@ -133,9 +148,9 @@ class _Solver:
             # the platform's update has no linear part: integrate() turns it about its centre, P stays
             q = self.pin.integrate(self.model, q, dv)
             q[self.delta.platform_q:self.delta.platform_q + 3] = P
-        J_u = self._jacobian(q)[:, self.unknown]
-        cond = float(np.linalg.cond(J_u))
-        return q, worst, iteration, cond
+        J = self._jacobian(q)
+        cond = float(np.linalg.cond(J[:, self.unknown]))
+        return q, worst, iteration, cond, J
 
     def velocity(self, q: np.ndarray, V: np.ndarray, J: np.ndarray) -> np.ndarray:
         """v with the platform's linear velocity V (world) and J v = 0 (the gaps' rates)."""
@@ -182,8 +197,7 @@ def _run_inverse(solver: _Solver, robot: Robot, trajectory: Trajectory):
     q = pm.home_configuration(robot, solver.delta)
     status, message = "ok", ""
     for k in range(n):
-        q, gap, iterations, cond[k] = solver.position(q, trajectory.position[k])
-        J = solver._jacobian(q)
+        q, gap, iterations, cond[k], J = solver.position(q, trajectory.position[k])
         v = solver.velocity(q, trajectory.velocity[k], J)
         a = solver.acceleration(q, v, trajectory.acceleration[k], J)
         tau[k], balance = solver.torques(q, v, a, J)
@@ -260,12 +274,10 @@ class _Forward:
         return np.array(qs), np.array(vs), None
 
 
-def _run_forward(solver: _Solver, robot: Robot, trajectory: Trajectory, rods: bool):
-    options = solver.options
-    torque = PathTorque(robot, trajectory, rods=rods)
+def _run_forward(solver: _Solver, robot: Robot, trajectory: Trajectory, rods: bool, options: PinocchioOptions):
+    torque = options.torque if options.torque is not None else PathTorque(robot, trajectory, rods=rods)
     # the start: the path's first sample solved as in inverse mode (Pinocchio's Newton and Jacobians)
-    q0, gap0, _, _ = solver.position(pm.home_configuration(robot, solver.delta), trajectory.position[0])
-    J0 = solver._jacobian(q0)
+    q0, gap0, _, _, J0 = solver.position(pm.home_configuration(robot, solver.delta), trajectory.position[0])
     v0 = solver.velocity(q0, trajectory.velocity[0], J0)
     fwd = _Forward(solver, options)
     t = trajectory.t
@@ -304,6 +316,23 @@ def _run_forward(solver: _Solver, robot: Robot, trajectory: Trajectory, rods: bo
     return out, ""
 
 
+def _forward_status(out: dict, options: PinocchioOptions) -> tuple[str, str]:
+    """A forward run's status from its own indicators: finite output, the start's Newton gap, the
+    step-halving estimate against the stated accuracy, the ball-joint gaps along the run."""
+    if not all(np.isfinite(out[k]).all() for k in ("theta", "omega", "alpha", "P", "residual")):
+        return "non-finite", "Pinocchio's constraintDynamics returned non-finite values"
+    if not out["gap0"] <= options.newton_tol:
+        return "not-converged", (f"Newton left a ball-joint gap of {out['gap0']:.2g} m > {options.newton_tol:g} m "
+                                 "at the start")
+    status, message = estimate_status(out["error_theta"], out["error_omega"], out["error_alpha"], out["omega"],
+                                      out["alpha"], ACCURACY["forward"],
+                                      f"RK4 step halving (step {out['max_step']:.3g} s)")
+    if status == "ok" and not np.max(out["residual"]) <= options.gap_limit:
+        return "inaccurate", (f"ball-joint gap {np.max(out['residual']):.2g} m > {options.gap_limit:g} m "
+                              "(constraint drift)")
+    return status, message
+
+
 def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> PipelineResult:
     """Pipeline ``pinocchio`` (module docstring); ``options`` a ``PinocchioOptions`` or None."""
     require_inertia(robot)
@@ -316,32 +345,36 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options=None) -> Pi
     solver = _Solver(robot, rods, options)
     setup = time.perf_counter() - start
     start = time.perf_counter()
-    settings = asdict(options)
+    settings = options.record()
     if mode == "inverse":
-        theta, omega, alpha, tau, P, residual, cond, status, message, extra, info = _run_inverse(solver, robot, trajectory)
+        (theta, omega, alpha, tau, P, residual, cond, status, message, extra,
+         info) = _run_inverse(solver, robot, trajectory)
         settings.update(info)
     else:
-        out, failure = _run_forward(solver, robot, trajectory, rods)
-        if out is None:
-            n = trajectory.n
-            nan = np.full((n, 3), np.nan)
-            return PipelineResult("pinocchio", dict(variant), trajectory.t, nan, nan.copy(), nan.copy(),
-                                  np.full(n, np.nan), alpha=nan.copy(), status="non-finite", message=failure,
-                                  setup_seconds=setup, solve_seconds=time.perf_counter() - start, options=settings)
+        run_options, evaluations = options, 0
+        for halving in range(options.max_halvings + 1):
+            # a violent path (a 2 ms rest-to-rest move) needs a finer step than the default: halve it while
+            # the run misses its stated accuracy
+            out, failure = _run_forward(solver, robot, trajectory, rods, run_options)
+            if out is None:
+                n = trajectory.n
+                nan = np.full((n, 3), np.nan)
+                return PipelineResult("pinocchio", dict(variant), trajectory.t, nan, nan.copy(), nan.copy(),
+                                      np.full(n, np.nan), alpha=nan.copy(), status="non-finite", message=failure,
+                                      setup_seconds=setup, solve_seconds=time.perf_counter() - start,
+                                      options=settings)
+            evaluations += out["evaluations"]
+            status, message = _forward_status(out, run_options)
+            if status != "inaccurate" or not options.estimate:
+                break
+            if halving < options.max_halvings:
+                run_options = replace(run_options, step=0.5 * out["max_step"])  # half the step it took
         theta, omega, alpha, P, residual = out["theta"], out["omega"], out["alpha"], out["P"], out["residual"]
         tau, cond = None, None
-        status, message = estimate_status(out["error_theta"], out["error_omega"], out["error_alpha"], omega, alpha,
-                                          ACCURACY["forward"], f"RK4 step halving (step {out['max_step']:.3g} s)")
-        finite = all(np.isfinite(x).all() for x in (theta, omega, alpha, P, residual))
-        if not finite:
-            status, message = "non-finite", "Pinocchio's constraintDynamics returned non-finite values"
-        elif status == "ok" and not np.max(residual) <= options.gap_limit:
-            status, message = "inaccurate", (f"ball-joint gap {np.max(residual):.2g} m > {options.gap_limit:g} m "
-                                             "(constraint drift)")
         extra = {"platform_angles": out["angles"], "tau_input": out["tau"], "error_theta": out["error_theta"],
                  "error_omega": out["error_omega"], "error_alpha": out["error_alpha"]}
-        settings.update(n_evaluations=out["evaluations"], max_prox_iterations=out["max_prox_iter"],
-                        steps=out["steps"], max_step=out["max_step"])
+        settings.update(n_evaluations=evaluations, max_prox_iterations=out["max_prox_iter"],
+                        steps=out["steps"], max_step=out["max_step"], halvings=halving)
     elapsed = time.perf_counter() - start
     return PipelineResult("pinocchio", dict(variant), trajectory.t, theta, omega, P, residual, cond=cond,
                           alpha=alpha, tau=tau, status=status, message=message, setup_seconds=setup,
@@ -370,15 +403,12 @@ def describe(robot: Robot, variant: dict) -> dict:
                      + ("; rods as point masses at d1, d2" if rods else "; no rods"))}
 
 
-def _check(variant: dict) -> None:
-    """Every combination of mode and rods is defined."""
-
-
 SPEC = PipelineSpec(
     name="pinocchio", run=run, describe=describe, variants=VARIANTS, label="pinocchio", colour="tab:cyan",
     summary="the Delta as a Pinocchio tree with six 3D point constraints (inverse: Newton and the KKT "
             "inverse dynamics; forward: constraintDynamics and RK4)",
-    quantities=("theta", "omega", "alpha", "tau"), variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")),
+    quantities=("theta", "omega", "alpha", "tau"),
+    variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")),
     packages=("pin",), sources=("study/pipelines/pinocchio", "study/delta/forward.py", "study/delta/dynamics.py"),
     needs_inertia=True,
     accuracy=lambda variant: ACCURACY[variant.get("mode", "inverse")],
