@@ -73,9 +73,16 @@ COND_FLAG = 30.0
 COND_LIMIT = 1e5
 
 
+def _real(x) -> np.ndarray:
+    """``x`` as a float array: float64, or numpy's extended ``longdouble`` when given one (the closed form
+    then runs in extended precision, the reference for its own roundoff; tests/test_loop_closure.py)."""
+    x = np.asarray(x)
+    return x if x.dtype == np.longdouble else np.asarray(x, dtype=float)
+
+
 def _loop_coefficients(robot: Robot, P: np.ndarray):
     """A, B, C of the loop-closure equation, each shape (..., 3) for P shape (..., 3)."""
-    P = np.asarray(P, dtype=float)
+    P = _real(P)
     u = P @ robot.e_r.T + robot.r_eff - robot.R
     w = P @ robot.e_t.T
     z = P[..., 2:3]
@@ -125,8 +132,8 @@ def branch_indicator(robot: Robot, P: np.ndarray, theta: np.ndarray) -> np.ndarr
 
 def forearm_vectors(robot: Robot, P: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """d_i = b_i - (P + r cos(delta) e_r,i), shape (..., 3, 3) [.., chain, xyz] (m)."""
-    P = np.asarray(P, dtype=float)
-    theta = np.asarray(theta, dtype=float)
+    P = _real(P)
+    theta = _real(theta)
     tip = robot.a + robot.L * (np.cos(theta)[..., None] * robot.e_r - np.sin(theta)[..., None] * E_Z)
     return tip - (P[..., None, :] + robot.r_eff * robot.e_r)
 
@@ -141,7 +148,7 @@ def arm_rate_jacobian(robot: Robot, P: np.ndarray, theta: np.ndarray):
     J_P : ndarray, shape (..., 3, 3)
         Row i is d_i (m), so that omega_i = (d_i . v) / J_theta_i.
     """
-    theta = np.asarray(theta, dtype=float)
+    theta = _real(theta)
     d = forearm_vectors(robot, P, theta)
     db = robot.L * (-np.sin(theta)[..., None] * robot.e_r - np.cos(theta)[..., None] * E_Z)
     return np.einsum("...ij,...ij->...i", d, db), d
@@ -150,7 +157,7 @@ def arm_rate_jacobian(robot: Robot, P: np.ndarray, theta: np.ndarray):
 def arm_rates(robot: Robot, P: np.ndarray, theta: np.ndarray, v: np.ndarray) -> np.ndarray:
     """omega = dtheta/dt (rad/s), shape (..., 3), for platform velocity v (..., 3) (m/s)."""
     J_theta, J_P = arm_rate_jacobian(robot, P, theta)
-    return np.einsum("...ij,...j->...i", J_P, np.asarray(v, dtype=float)) / J_theta
+    return np.einsum("...ij,...j->...i", J_P, _real(v)) / J_theta
 
 
 def arm_accelerations(robot: Robot, P: np.ndarray, theta: np.ndarray, omega: np.ndarray, v: np.ndarray,
@@ -181,10 +188,10 @@ def arm_accelerations(robot: Robot, P: np.ndarray, theta: np.ndarray, omega: np.
     v, a : array_like, shape (..., 3)
         Platform velocity (m/s) and acceleration (m/s^2).
     """
-    theta = np.asarray(theta, dtype=float)
-    omega = np.asarray(omega, dtype=float)
-    v = np.asarray(v, dtype=float)
-    a = np.asarray(a, dtype=float)
+    theta = _real(theta)
+    omega = _real(omega)
+    v = _real(v)
+    a = _real(a)
     d = forearm_vectors(robot, P, theta)
     cos, sin = np.cos(theta)[..., None], np.sin(theta)[..., None]
     b_theta = robot.L * (-sin * robot.e_r - cos * E_Z)
@@ -202,7 +209,7 @@ def forward_kinematics(robot: Robot, theta: np.ndarray) -> np.ndarray:
     on spheres of radius Lf about the centres k_i = b_i - r cos(delta) e_r,i. Subtracting the sphere
     equations pairwise leaves a line; the root with the smaller z is the working (downward) assembly.
     """
-    theta = np.asarray(theta, dtype=float)
+    theta = _real(theta)
     k = robot.arm_tips(theta) - robot.r_eff * robot.e_r
     # |P - k_i|^2 = Lf^2 for i = 0, 1, 2  ->  2 (k_i - k_0) . P = |k_i|^2 - |k_0|^2, i = 1, 2
     M = 2.0 * (k[1:] - k[0])
@@ -332,6 +339,63 @@ def conditioning(robot: Robot, P: np.ndarray, theta: np.ndarray):
     return cond, serial, parallel
 
 
+#: Reasons a point is unreachable (``reachability``), in the order they are tested.
+UNREACHABLE_REASONS = ("", "cannot reach it", "is at a singular pose (forearm along arm motion)",
+                       "is above the base plane (z >= 0)",
+                       "is in the other assembly mode (det[d_1 d_2 d_3] of the forearms has not its sign at home)")
+
+
+def _home_mode(robot: Robot) -> float:
+    """Sign of det[d_1 d_2 d_3] at home (the working assembly mode)."""
+    home = robot.home
+    return float(np.sign(np.linalg.det(forearm_vectors(robot, home, inverse_kinematics(robot, home)))))
+
+
+def reachability(robot: Robot, P: np.ndarray):
+    """The one rule of what the platform centre can reach, per point (the robot library's workspace and
+    every command's refusal use it).
+
+    Reachable: every chain closes its loop (D > 0, theta finite), no chain is at an inverse singularity
+    (|d . db/dtheta| >= ``SINGULAR_TOLERANCE`` L Lf), the point is below the base plane (z < 0, where the
+    elbow-out branch is the working one), and the platform is in the working assembly mode: det[d_1 d_2
+    d_3] of the three forearm vectors has the sign it has at home (it vanishes where the forearms are
+    coplanar, the direct singularity).
+
+    Parameters
+    ----------
+    P : array_like, shape (..., 3)
+
+    Returns
+    -------
+    reason : ndarray of int, shape (...)
+        0 where reachable, else the index into ``UNREACHABLE_REASONS`` of the first criterion that fails.
+    chain : ndarray of int, shape (...)
+        The chain (1..3) a per-chain reason names (1 for the others).
+    theta : ndarray, shape (..., 3)
+        The elbow-out arm angles (NaN where a chain cannot reach).
+    J_theta : ndarray, shape (..., 3)
+        d . db/dtheta per chain.
+    """
+    P = _real(P)
+    with np.errstate(all="ignore"):
+        D = discriminant(robot, P)
+        theta = inverse_kinematics(robot, P)
+        J_theta, d = arm_rate_jacobian(robot, P, theta)
+        far = ~np.isfinite(D) | (D <= 0.0) | ~np.isfinite(theta)
+        singular = ~far & ~(np.abs(J_theta) >= SINGULAR_TOLERANCE * robot.L * robot.Lf)
+        finite = np.all(np.isfinite(d), axis=(-2, -1))
+        det = np.linalg.det(np.where(finite[..., None, None], d, 0.0))
+        mode = np.sign(det) == _home_mode(robot)
+    chain_bad = far | singular
+    reason = np.zeros(P.shape[:-1], dtype=int)
+    first = np.argmax(chain_bad, axis=-1)
+    reason = np.where(np.take_along_axis(far, first[..., None], -1)[..., 0] & chain_bad.any(axis=-1), 1,
+                      np.where(chain_bad.any(axis=-1), 2, 0))
+    reason = np.where((reason == 0) & ~(P[..., 2] < 0.0), 3, reason)
+    reason = np.where((reason == 0) & ~mode, 4, reason)
+    return reason, first + 1, theta, J_theta
+
+
 def _check_between_samples(robot: Robot, trajectory: Trajectory) -> None:
     """Refuse a path that leaves the workspace between two reachable samples (and would change branch).
 
@@ -356,8 +420,9 @@ def check_reachable(robot: Robot, trajectory: Trajectory, cond_limit: float | No
                     cond_flag: float | None = None) -> PathConditioning:
     """Refuse a trajectory that leaves the workspace or is too ill-conditioned; else its conditioning.
 
-    Raises UnreachableError naming the first sample (t, P, chain) where a chain cannot close its loop,
-    where the velocity Jacobian becomes singular (``SINGULAR_TOLERANCE``), between two samples where the
+    Raises UnreachableError naming the first sample (t, P, chain) that ``reachability`` refuses (a chain
+    cannot close its loop, the velocity Jacobian is singular, the point is above the base plane or in the
+    other assembly mode: the robot library's workspace rule), between two samples where the
     path's interpolated midpoint is unreachable (a branch change), or where the condition number
     of the velocity problem exceeds ``cond_limit`` (default ``COND_LIMIT``).
 
@@ -371,19 +436,14 @@ def check_reachable(robot: Robot, trajectory: Trajectory, cond_limit: float | No
     cond_flag = COND_FLAG if cond_flag is None else float(cond_flag)
     P = trajectory.position
     t = trajectory.t
-    # Non-finite or absurdly large positions must give a one-line refusal, not RuntimeWarnings.
-    with np.errstate(all="ignore"):
-        D = discriminant(robot, P)
-        theta = inverse_kinematics(robot, P)
-        J_theta, _ = arm_rate_jacobian(robot, P, theta)
-        far = ~np.isfinite(D) | (D <= 0.0) | ~np.isfinite(theta)
-        bad = far | ~(np.abs(J_theta) >= SINGULAR_TOLERANCE * robot.L * robot.Lf)
-    if bad.any():
-        k, i = np.argwhere(bad)[0]
+    # Non-finite or absurdly large positions give a one-line refusal, not RuntimeWarnings (reachability).
+    reason, chain, theta, _ = reachability(robot, P)
+    if reason.any():
+        k = int(np.argmax(reason > 0))
         point = format_point(P[k])
-        why = "cannot reach it" if far[k, i] else "is at a singular pose (forearm along arm motion)"
-        raise UnreachableError(
-            f"path leaves the workspace at t = {t[k]:.4f} s, P = ({point}) m: chain {i + 1} {why}")
+        where = f"chain {chain[k]} " if reason[k] in (1, 2) else "the platform "
+        raise UnreachableError(f"path leaves the workspace at t = {t[k]:.4f} s, P = ({point}) m: "
+                               f"{where}{UNREACHABLE_REASONS[reason[k]]}")
     if len(t) > 1:
         _check_between_samples(robot, trajectory)
     cond, serial, parallel = conditioning(robot, P, theta)
