@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="'reference': the reference torques along the path's law; or a CSV with "
                                "t,tau1,tau2,tau3 (s, N m) or the t,chain,tau columns of a run output")
     simulate.add_argument("--step", type=float, default=None,
-                          help="longest RK4 step (s; default the pipeline's own)")
+                          help="longest integrator step (s; default the pipeline's own)")
     _add_path_args(simulate)
     simulate.add_argument("--out", required=True, help="output CSV (a provenance file FILE.json is written beside)")
 
@@ -223,13 +223,23 @@ def cmd_run(args) -> int:
 
 #: The options object of each pipeline with a forward mode (module, class), for ``simulate``.
 FORWARD_OPTIONS = {"loop-closure": ("study.delta.forward", "ForwardOptions"),
-                   "pinocchio": ("study.pipelines.pinocchio.pipeline", "PinocchioOptions")}
+                   "pinocchio": ("study.pipelines.pinocchio.pipeline", "PinocchioOptions"),
+                   "mujoco": ("study.pipelines.mujoco.options", "Options"),
+                   "exudyn": ("study.pipelines.exudyn.pipeline", "Options")}
+
+
+def _forward_replace(options, **changes):
+    """``replace`` on a forward run's settings: the options themselves, or their ``forward`` part (the
+    engines whose options serve both modes)."""
+    from dataclasses import replace
+
+    nested = getattr(options, "forward", None)
+    return replace(options, forward=replace(nested, **changes)) if nested is not None else replace(options, **changes)
 
 
 def cmd_simulate(args) -> int:
     """``run`` in mode=forward with the torques of ``--torque`` (the reference's or a file's)."""
     import importlib
-    from dataclasses import replace
 
     from study.delta.forward import read_torque_csv
     from study.experiments.cases import path_fields
@@ -252,9 +262,9 @@ def cmd_simulate(args) -> int:
     if args.step is not None:
         if not (args.step > 0 and math.isfinite(args.step)):
             raise StudyError(f"--step must be a positive number of seconds, got {args.step!r}")
-        options = replace(options, step=args.step)
+        options = _forward_replace(options, step=args.step)
     if args.torque != "reference":
-        options = replace(options, torque=read_torque_csv(args.torque))
+        options = _forward_replace(options, torque=read_torque_csv(args.torque))
     robot = _robot(args)
     trajectory = _trajectory(args, robot)
     result = run_pipeline(args.pipeline, robot, trajectory, variant, options)

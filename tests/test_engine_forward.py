@@ -88,7 +88,7 @@ def test_mujoco_forward_beyond_its_promise_is_not_ok(robot):
     # beyond the 1e-4 rad promise; the status says so from its own estimate
     trajectory = pick_and_place_cycle(robot, duration=0.5, dt=5e-3)
     reference = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"})
-    result = run_pipeline("mujoco", robot, trajectory, MUJOCO, Options(forward=ForwardSettings(timestep=2.5e-3)))
+    result = run_pipeline("mujoco", robot, trajectory, MUJOCO, Options(forward=ForwardSettings(step=2.5e-3)))
     assert result.status in ("inaccurate", "non-finite") and "\n" not in result.message
     if result.status == "inaccurate":
         assert np.abs(result.theta - reference.theta).max() > 1e-4  # the truth agrees with the indicator
@@ -173,3 +173,21 @@ def test_exudyn_forward_on_the_cycle_steps_onto_the_breaks(robot):
     # breaks' 3.4e-3
     assert np.abs(result.theta - reference.theta).max() <= 3e-4
     assert np.max(result.residual) <= 1e-9
+
+
+def test_mujoco_forward_under_a_torque_table_follows_the_reference_under_it(robot):
+    """A torque given as samples (linear between them, every sample a break; what ``simulate --torque FILE``
+    reads): MuJoCo and the reference forward dynamics under the same table agree."""
+    from study.delta.forward import ForwardOptions, TableTorque
+    from study.pipelines.mujoco.options import ForwardSettings, Options
+
+    trajectory = line(robot, law="cycloidal", distance=0.1, duration=0.1)
+    inverse = run_pipeline("loop-closure", robot, trajectory)
+    table = TableTorque(trajectory.t, inverse.tau, label="table")
+    reference = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"}, ForwardOptions(torque=table))
+    result = run_pipeline("mujoco", robot, trajectory, MUJOCO, Options(forward=ForwardSettings(torque=table)))
+    assert result.status == "ok", result.message
+    assert "table" in result.message and result.options["forward"]["torque"] == "table"
+    # MuJoCo's promise, 1e-4 rad, against the reference under the same input (measured a few 1e-7 rad)
+    assert np.abs(result.theta - reference.theta).max() <= 1e-4
+

@@ -5,7 +5,8 @@ The model is ``pipeline.build_model(..., prescribe=False)``: the same bodies and
 platform free), assembled at the path's first sample with the consistent velocities of
 ``pipeline.initial_states`` (closed form: the path's start and initial rates). Each arm carries a load
 ``CreateTorque`` tau_i(t) e_t (global; positive increasing theta_i, as the arm's angular velocity is
-omega_i e_t): the reference torques along the path's law (``study.delta.forward.PathTorque``), evaluated
+omega_i e_t): ``ForwardSettings.torque`` (a torque file's table) or by default the reference torques
+along the path's law (``study.delta.forward.PathTorque``), evaluated
 exactly at every step end of the integrator in one vectorised call and read from a table there; a time
 between them (Exudyn's initial-acceleration solve at t_0 is at a node too) takes the cubic spline through
 the table (error ~ h^4 tau'''').
@@ -36,7 +37,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from study.delta.dynamics import require_inertia
-from study.delta.forward import PathTorque, _nodes, _steps_per_piece, estimate_status
+from study.delta.forward import PathTorque, _nodes, _steps_per_piece, estimate_status, torque_label
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
 from study.errors import SolverError
@@ -59,12 +60,16 @@ class ForwardSettings:
         Convergence order p of the estimate |y_h - y_2h| / (2^p - 1): generalized-alpha is second order.
     gap_limit : float
         Largest loop-closure gap (m) for status ``ok`` (index 3: the Newton tolerance).
+    torque : callable or None
+        tau(t) for an array of times -> (m, 3) N m with ``breaks`` (``study.delta.forward.TableTorque`` of a
+        torque file); None: the reference torques along the path's law.
     """
 
     step: float = 6.25e-5
     estimate: bool = True
     order: float = 2.0
     gap_limit: float = 1e-9
+    torque: object = None
 
 
 class _TorqueTable:
@@ -109,7 +114,8 @@ def _segments(t: np.ndarray, breaks, step: float, halve: bool):
     return segments
 
 
-def _simulate(robot: Robot, trajectory: Trajectory, rods: bool, options, step: float, halve: bool = False) -> dict:
+def _simulate(robot: Robot, trajectory: Trajectory, rods: bool, options, step: float, halve: bool = False,
+              torque=None) -> dict:
     """One torque-driven run, steps at most ``step`` (s), ending on every sample and break (``_segments``;
     ``halve``: the coarse run of the estimate). Each segment is one ``SolveSystem`` from the state the
     previous one ended in (Exudyn recomputes consistent initial accelerations at its start)."""
@@ -119,12 +125,12 @@ def _simulate(robot: Robot, trajectory: Trajectory, rods: bool, options, step: f
     t = trajectory.t
     model = ep.build_model(robot, trajectory, rods, options, prescribe=False)
     mbs = model.mbs
-    torque = PathTorque(robot, trajectory, rods=rods)
+    torque = torque if torque is not None else PathTorque(robot, trajectory, rods=rods)
     segments = _segments(t, torque.breaks, step, halve)
     times = np.concatenate([np.linspace(a, b, m + 1) for a, b, m in segments])
     tau_times = np.asarray(torque(times), dtype=float).reshape(len(times), 3)
     if not np.isfinite(tau_times).all():
-        raise SolverError("exudyn: the reference torques along the path are not finite")
+        raise SolverError("exudyn: the applied torques along the path are not finite")
     order = np.argsort(times, kind="stable")
     times, keep = np.unique(times[order], return_index=True)
     table = _TorqueTable(times, tau_times[order][keep], float(np.min([(b - a) / m for a, b, m in segments])))
@@ -208,8 +214,9 @@ def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options, se
     n = trajectory.n
     start = time.perf_counter()
     with _quiet():
-        fine = _simulate(robot, trajectory, rods, options, settings.step)
-        coarse = _simulate(robot, trajectory, rods, options, settings.step, halve=True) if settings.estimate else None
+        fine = _simulate(robot, trajectory, rods, options, settings.step, torque=settings.torque)
+        coarse = (_simulate(robot, trajectory, rods, options, settings.step, halve=True, torque=settings.torque)
+                  if settings.estimate else None)
     solve = time.perf_counter() - start
     theta, omega, alpha = fine["theta"], fine["omega"], fine["alpha"]
     what = f"exudyn forward step halving (generalized-alpha, step {fine['step']:.3g} s)"
@@ -226,9 +233,12 @@ def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options, se
         k = int(np.argmax(fine["gap"]))
         status, message = "inaccurate", (f"exudyn forward: loop-closure gap {fine['gap'][k]:.2g} m > "
                                          f"{settings.gap_limit:g} m at t = {trajectory.t[k]:.4f} s")
-    label = (f"arms torque-driven by the reference torques, platform free; generalized-alpha at "
+    label = (f"arms torque-driven by the {torque_label(settings.torque)} torques, platform free; generalized-alpha at "
              f"{fine['step']:.3g} s; tau is the input (extra['tau_input'])")
-    record = dict(asdict(options), mode="forward", forward=asdict(settings), step=fine["step"],
+    forward = {f: getattr(settings, f) for f in settings.__dataclass_fields__ if f != "torque"}
+    forward["torque"] = torque_label(settings.torque)
+    record = dict({k: v for k, v in asdict(options).items() if k != "forward"}, mode="forward", forward=forward,
+                  step=fine["step"],
                   steps=fine["steps"], segments=fine["segments"], fine_seconds=fine["seconds"])
     extra = {"tau_input": fine["tau"], "error_theta": error_theta, "error_omega": error_omega,
              "error_alpha": error_alpha}

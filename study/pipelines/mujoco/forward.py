@@ -2,8 +2,8 @@
 
 The model is the one of ``arms`` (``mjcf.robot_xml(drive="arms", feedforward=True)``: the study's mass
 model, a free platform, the loops closed by soft ``connect`` equalities) with the arm servos switched off
-(kp = kv = 0): the only actuation is the feed-forward torque, no feedback of any kind. The torque is the
-reference's along the path's law (``study.delta.forward.PathTorque``, the law at any time, no
+(kp = kv = 0): the only actuation is the feed-forward torque, no feedback of any kind. The torque is
+``Options.forward.torque`` (a torque file's table) or by default the reference's along the path's law (``study.delta.forward.PathTorque``, the law at any time, no
 interpolation of samples), given to MuJoCo as the activation of the ``feedforward{i}`` actuators (force =
 act, d act/dt = ctrl): at every MuJoCo step act is set to tau(t_j) and ctrl to the slope to tau(t_j + h),
 so the torque is exactly linear over each step (RK4 integrates a constant ctrl exactly) and exact at the
@@ -40,7 +40,8 @@ import mujoco
 import numpy as np
 
 from study.delta.dynamics import require_inertia
-from study.delta.forward import PathTorque, _nodes, _steps_per_piece, estimate_status, reference_motion
+from study.delta.forward import (PathTorque, _nodes, _steps_per_piece, estimate_status, reference_motion,
+                                 torque_label)
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
 from study.errors import SolverError
@@ -48,12 +49,12 @@ from study.pipelines.mujoco.arms import _rotation_vector, assemble_arms, build_a
 from study.pipelines.mujoco.options import ForwardSettings, Options
 from study.pipelines.result import PipelineResult
 
-LABEL = ("arm-actuated robot under the reference torques (feed-forward only, servos off), MuJoCo's RK4 from "
+LABEL = ("arm-actuated robot under the {torque} torques (feed-forward only, servos off), MuJoCo's RK4 from "
          "the assembled start; tau is the input (extra['tau_input'])")
 
 
 def simulate(robot: Robot, trajectory: Trajectory, rods: bool, options: Options, timestep: float,
-             halve: bool = False) -> dict:
+             halve: bool = False, torque=None) -> dict:
     """One open-loop run, MuJoCo steps at most ``timestep`` (s) long, ending on every sample and every
     break of the path's law (``halve``: the coarse run of the estimate, every piece in half the steps).
 
@@ -69,7 +70,7 @@ def simulate(robot: Robot, trajectory: Trajectory, rods: bool, options: Options,
     """
     t = trajectory.t
     n = trajectory.n
-    torque = PathTorque(robot, trajectory, rods=rods)
+    torque = torque if torque is not None else PathTorque(robot, trajectory, rods=rods)
     nodes = _nodes(t, torque.breaks)
     steps = _steps_per_piece(nodes, timestep, even=True)
     if halve:
@@ -94,7 +95,7 @@ def simulate(robot: Robot, trajectory: Trajectory, rods: bool, options: Options,
     # same value (the torque is continuous)
     tau_steps = np.asarray(torque(t_steps), dtype=float).reshape(len(t_steps), 3)
     if not np.isfinite(tau_steps).all():
-        raise SolverError("mujoco: the reference torques along the path are not finite")
+        raise SolverError("mujoco: the applied torques along the path are not finite")
     lengths = np.diff(t_steps)
     slopes = np.diff(tau_steps, axis=0) / lengths[:, None]
     servo_act = m.actuator_actadr[delta.servo]
@@ -143,12 +144,14 @@ def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options: Op
     rods = variant.get("rods", "true") == "true"
     n = trajectory.n
     start = time.perf_counter()
-    fine = simulate(robot, trajectory, rods, options, settings.timestep)
+    fine = simulate(robot, trajectory, rods, options, settings.step, torque=settings.torque)
     fine_seconds = time.perf_counter() - start
-    coarse = simulate(robot, trajectory, rods, options, settings.timestep, halve=True) if settings.estimate else None
+    coarse = (simulate(robot, trajectory, rods, options, settings.step, halve=True, torque=settings.torque)
+              if settings.estimate else None)
     solve = time.perf_counter() - start
+    label = LABEL.format(torque=torque_label(settings.torque))
     record = dict(options.to_dict(), drive="arms", mode="forward", timestep=fine["timestep"], steps=fine["steps"],
-                  label=LABEL, fine_seconds=fine_seconds)
+                  label=label, fine_seconds=fine_seconds)
     nan = np.full((n, 3), np.nan)
     failure = fine["failed"] or (coarse["failed"] if coarse is not None else None)
     if failure is not None:
@@ -178,5 +181,5 @@ def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options: Op
     record.update(initial_gap=fine["initial_gap"], max_gap=float(np.max(fine["gap"])))
     return PipelineResult("mujoco", dict(variant), trajectory.t.copy(), theta, omega,
                           fine["qpos"][:, delta.platform_qpos:delta.platform_qpos + 3], fine["gap"], alpha=alpha,
-                          status=status, message=message or LABEL, solve_seconds=solve, options=record,
+                          status=status, message=message or label, solve_seconds=solve, options=record,
                           extra=extra)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+from study.delta.forward import torque_label
 from study.pipelines.mujoco.mjcf import ModelSettings
 
 
@@ -13,8 +14,8 @@ class ForwardSettings:
 
     Attributes
     ----------
-    timestep : float
-        Longest MuJoCo step (s) of the open-loop run; each sample interval takes a whole (even, with the
+    step : float
+        Longest MuJoCo step (the model's timestep, s) of the open-loop run; each sample interval takes a whole (even, with the
         estimate) number of equal steps, ending on the law's breaks, and the connects' timeconst scales
         with it. 2.5e-4 s: 9.7e-6 rad on the 0.5 s cycle (second order: 2.4e-6 at 1.25e-4 s), README.md.
     estimate : bool
@@ -24,12 +25,16 @@ class ForwardSettings:
         (the torque linear over each step, the soft connects), README.md.
     gap_limit : float
         Largest connect gap (m) along the run for status ``ok``.
+    torque : callable or None
+        tau(t) for an array of times -> (m, 3) N m with ``breaks`` (``study.delta.forward.TableTorque`` of a
+        torque file); None: the reference torques along the path's law.
     """
 
-    timestep: float = 2.5e-4
+    step: float = 2.5e-4
     estimate: bool = True
     order: float = 2.0
     gap_limit: float = 1e-6
+    torque: object = None
 
 
 @dataclass(frozen=True)
@@ -105,5 +110,6 @@ class Options:
     def to_dict(self) -> dict:
         out = {k: v for k, v in asdict(self).items() if k not in ("model", "forward")}
         out["model"] = self.model.to_dict()
-        out["forward"] = asdict(self.forward)
+        out["forward"] = {f: getattr(self.forward, f) for f in self.forward.__dataclass_fields__ if f != "torque"}
+        out["forward"]["torque"] = torque_label(self.forward.torque)
         return out
