@@ -4,7 +4,37 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+from study.delta.forward import torque_label
 from study.pipelines.mujoco.mjcf import ModelSettings
+
+
+@dataclass(frozen=True)
+class ForwardSettings:
+    """``mode=forward`` (``study.pipelines.mujoco.forward``; measured numbers in README.md).
+
+    Attributes
+    ----------
+    step : float
+        Longest MuJoCo step (the model's timestep, s) of the open-loop run; each sample interval takes a whole (even, with the
+        estimate) number of equal steps, ending on the law's breaks, and the connects' timeconst scales
+        with it. 2.5e-4 s: 9.7e-6 rad on the 0.5 s cycle (second order: 2.4e-6 at 1.25e-4 s), README.md.
+    estimate : bool
+        Run the step-halving estimate (a second run at twice the timestep).
+    order : float
+        The convergence order p assumed by the estimate |y_h - y_2h| / (2^p - 1): measured second order
+        (the torque linear over each step, the soft connects), README.md.
+    gap_limit : float
+        Largest connect gap (m) along the run for status ``ok``.
+    torque : callable or None
+        tau(t) for an array of times -> (m, 3) N m with ``breaks`` (``study.delta.forward.TableTorque`` of a
+        torque file); None: the reference torques along the path's law.
+    """
+
+    step: float = 2.5e-4
+    estimate: bool = True
+    order: float = 2.0
+    gap_limit: float = 1e-6
+    torque: object = None
 
 
 @dataclass(frozen=True)
@@ -55,6 +85,8 @@ class Options:
     inverse_residual_tolerance : float
         drive=arms: largest share of the motion's generalized force the reactions may leave unexplained
         (``inverse_torques``; measured 5e-14 with rods, 5e-12 without) before the status is ``inaccurate``.
+    forward : ForwardSettings
+        ``mode=forward`` only: its timestep, estimate and gap limit.
     """
 
     max_timestep: float = 1e-3
@@ -73,8 +105,11 @@ class Options:
     tracking_kp: float = 50.0
     tracking_kv: float = 1.0
     inverse_residual_tolerance: float = 1e-9
+    forward: ForwardSettings = field(default_factory=ForwardSettings)
 
     def to_dict(self) -> dict:
-        out = {k: v for k, v in asdict(self).items() if k != "model"}
+        out = {k: v for k, v in asdict(self).items() if k not in ("model", "forward")}
         out["model"] = self.model.to_dict()
+        out["forward"] = {f: getattr(self.forward, f) for f in self.forward.__dataclass_fields__ if f != "torque"}
+        out["forward"]["torque"] = torque_label(self.forward.torque)
         return out
