@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from study.errors import ParameterError
-from study.paths import MODELS
 from study.delta.trajectory import PathSpec, Trajectory
 
 if TYPE_CHECKING:  # for annotations only: importing them costs pandas
@@ -40,11 +39,21 @@ if TYPE_CHECKING:  # for annotations only: importing them costs pandas
 
 __all__ = ["load_robot", "path", "run", "compare", "validate", "pipeline_names", "pipeline_spec", "Validation"]
 
-#: The reference every pipeline is compared with (the closed-form loop closure).
-REFERENCE = "loop-closure"
-#: Sample times of a result and its reference must agree to this (s). Both are t_k = k dt computed the same
-#: way from one trajectory; 1e-12 s admits rounding of k dt and nothing a different sampling could give.
-TIME_MATCH_ATOL = 1e-12
+
+
+def __getattr__(name: str):
+    """``REFERENCE`` (the pipeline every other is compared with) and ``TIME_MATCH_ATOL``, named where they
+    are defined (the registry, the metrics) and imported only when asked for: importing this module stays
+    cheap."""
+    if name == "REFERENCE":
+        from study.pipelines import REFERENCE
+
+        return REFERENCE
+    if name == "TIME_MATCH_ATOL":
+        from study.experiments.metrics import TIME_MATCH_ATOL
+
+        return TIME_MATCH_ATOL
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def load_robot(name_or_path: str | Path | None = None) -> "Robot":
@@ -67,17 +76,9 @@ def load_robot(name_or_path: str | Path | None = None) -> "Robot":
     ParameterError
         A missing or unreadable file, a missing key, a wrong unit, or a geometry that cannot form a Delta.
     """
-    from study.delta.robot import load_robot as _load
+    from study.delta.library import load
 
-    if name_or_path is None:
-        return _load(None)
-    candidate = Path(name_or_path)
-    shipped = MODELS / f"{name_or_path}.toml"
-    # A bare name (no folder, no suffix) that is not a file here names a shipped robot.
-    if not candidate.exists() and candidate.suffix == "" and candidate.name == str(name_or_path) \
-            and shipped.is_file():
-        candidate = shipped
-    return _load(candidate)
+    return load(name_or_path)  # the library's one rule: a name of models/ first, else a path
 
 
 _PATH_FIELDS = tuple(f.name for f in dataclasses.fields(PathSpec))
@@ -209,7 +210,7 @@ def compare(result: "PipelineResult", reference: "PipelineResult") -> "pd.DataFr
     """
     import numpy as np
 
-    from study.experiments.metrics import chain_metrics
+    from study.experiments.metrics import TIME_MATCH_ATOL, chain_metrics
 
     if result.n != reference.n or not np.allclose(result.t, reference.t, rtol=0.0, atol=TIME_MATCH_ATOL):
         raise ParameterError(f"compare: {result.pipeline} ({result.n} samples) and {reference.pipeline} "
@@ -257,11 +258,15 @@ def validate(robot, trajectory=None, pipeline: str = "simplified", *, options=No
     Validation
         The two results and their per-chain metrics.
     """
+    from study.experiments.cases import PipelineChoice
+    from study.experiments.compare import compare as compare_with_reference
+
     robot = _robot(robot)
     trajectory = _trajectory(robot, path() if trajectory is None else trajectory)
-    result = run(pipeline, robot, trajectory, options=options, **variant)
-    reference = run(REFERENCE, robot, trajectory)
-    return Validation(result, reference, compare(result, reference))
+    choice = PipelineChoice.parse(pipeline)
+    comparison = compare_with_reference(robot, trajectory, choice.name, {**dict(choice.overrides), **variant},
+                                        options=options, record=False)
+    return Validation(comparison.result, comparison.reference, comparison.metrics)
 
 
 def pipeline_names() -> list[str]:

@@ -183,6 +183,7 @@ def cmd_run(args) -> int:
     from study.experiments.cases import path_fields
     from study.io import atomic_paths, check_output, dump_csv, dump_json
     from study.pipelines import parse_variant_args, run_pipeline
+    from study.pipelines import study_packages
     from study.provenance import provenance
 
     if not args.out.endswith(".csv"):
@@ -197,7 +198,7 @@ def cmd_run(args) -> int:
             "message": result.message,
             "path": {**path_fields(_path_spec(args)), "units": "deg for plan and elevation, else SI"},
             "robot": robot.to_dict(), "options": result.options, "setup_seconds": result.setup_seconds,
-            "us_per_sample": result.us_per_sample, "provenance": provenance()}
+            "us_per_sample": result.us_per_sample, "provenance": provenance(study_packages())}
     # Both files or neither: the two are renamed into place only once both are written.
     with atomic_paths(out_csv, out_json) as (csv_tmp, json_tmp):
         dump_csv(result.to_frame(), csv_tmp)
@@ -222,27 +223,11 @@ def cmd_describe(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from study.experiments.bench import bench
+    from study.experiments.bench import study_bench
     from study.io import write_json
-    from study.pipelines import pipeline_names
-
-    if args.repeats < 1:
-        raise StudyError(f"--repeats must be at least 1, got {args.repeats}")
-    from dataclasses import replace
-
-    from study.pipelines import get_spec
 
     robot = _robot(args)
-    trajectory = _trajectory(args, robot)
-    names = args.pipeline or [*pipeline_names(), *BENCH_TOPOLOGIES]
-    # Kinematics like for like: every pipeline on the robot without its mass model (no torques); then the
-    # torque pipelines with it, apart (issue 12: the cost of each torque pipeline).
-    kinematic = [n for n in names if not get_spec(n.partition(":")[0]).needs_inertia]
-    out = bench(replace(robot, inertia=None), trajectory, kinematic, repeats=args.repeats)
-    torque = [n for n in names if "tau" in get_spec(n.partition(":")[0]).quantities
-              and not get_spec(n.partition(":")[0]).reference]
-    if robot.inertia is not None and torque:
-        out["torques"] = bench(robot, trajectory, torque, repeats=args.repeats, cold_compile=False)
+    out = study_bench(robot, _trajectory(args, robot), args.pipeline, args.repeats)
     if args.out:
         write_json(out, args.out)
     if args.json:
@@ -257,10 +242,6 @@ def cmd_bench(args) -> int:
                          if "ratio_to_bare_solve_66" in entry else "")
                 print(f"  {name:28s} {entry['us_per_sample']:10.2f} us/sample{extra}")
     return 0
-
-
-#: The topology comparisons of the cost claim (issue 10): each engine with and without connecting rods.
-BENCH_TOPOLOGIES = ("exudyn:rods=false", "mujoco:rods=false")
 
 
 def cmd_pipelines(args) -> int:
@@ -301,21 +282,22 @@ def cmd_maps(args) -> int:
 
 def cmd_table(args) -> int:
     """Per-chain max |d theta| and |d omega| of each pipeline against the loop closure, on one path."""
-    from study.experiments.metrics import chain_metrics
-    from study.pipelines import REFERENCE, get_spec, pipeline_names, run_pipeline
+    from study.experiments.cases import path_label
+    from study.experiments.compare import compare, reference_run
+    from study.pipelines import REFERENCE, get_spec, pipeline_names
 
     robot = _robot(args)
     spec = _path_spec(args)
     trajectory = spec.trajectory(robot)
-    reference = run_pipeline(REFERENCE, robot, trajectory)
-    from study.experiments.cases import path_label
+    reference = reference_run(robot, trajectory)
     print(f"path: {path_label(spec)} ({trajectory.n} samples); errors against {REFERENCE}")
     print(f"{'pipeline':28s} {'chain':>5s} {'max|dtheta| rad':>16s} {'max|domega| rad/s':>18s} "
           f"{'peak|omega|':>12s} {'us/sample':>10s}  status")
     for name in args.pipeline or pipeline_names():
-        result = run_pipeline(name, robot, trajectory)
+        comparison = compare(robot, trajectory, name, reference=reference, record=False)
+        result = comparison.result
         label = get_spec(name).short_label(result.variant)
-        for row in chain_metrics(result, reference).itertuples():
+        for row in comparison.metrics.itertuples():
             print(f"{label:28s} {row.chain:5d} {row.max_abs_theta_error:16.3e} {row.max_abs_omega_error:18.3e} "
                   f"{row.peak_omega:12.4f} {result.us_per_sample:10.1f}  {result.status}")
     return 0
@@ -333,33 +315,20 @@ def _given_path_flags(args) -> list[str]:
 
 
 def cmd_sweep(args) -> int:
+    from study.delta.library import load_robots
     from study.experiments import design, sweep as sw
-    from study.experiments.cases import build_cases, parse_range
-    from study.delta.library import load as load_robot
     from study.paths import SWEEP
 
-    robots = {}
-    for text in args.robot or [None]:
-        robot = load_robot(text)
-        if robot.name in robots and robots[robot.name] != robot:
-            raise StudyError(f"two robots are named {robot.name!r}; give each file its own [robot] name")
-        robots[robot.name] = robot
+    robots = load_robots(args.robot)
     if args.preset:
         given = _given_path_flags(args)
         if given:
             raise StudyError(f"--preset fixes the paths, pipelines and variants; drop {given[0]} or the preset")
-        cases = [c for name in robots for c in design.PRESETS[args.preset].cases(name, max_cases=args.max_cases)]
+        cases = design.preset_cases(args.preset, robots, max_cases=args.max_cases)
     else:
-        names = args.pipeline or list(design.STUDY_CHOICES)
-        choices = sw.check_choices([sw.PipelineChoice.parse(n) for n in names], args.variant)
-        plans = parse_range(args.plan, "--plan")
-        elevations = parse_range(args.elevation, "--elevation")
-        if args.path.startswith("csv"):
-            paths = [_path_spec(args, plan=plans[0], elevation=elevations[0])]
-        else:
-            paths = [_path_spec(args, plan=p, elevation=e) for e in elevations for p in plans]
-        payloads = tuple(parse_range(args.payload, "--payload"))
-        cases = build_cases(choices, list(dict.fromkeys(paths)), tuple(robots), payloads, max_cases=args.max_cases)
+        cases = sw.grid_cases(args.pipeline, args.variant, args.plan, args.elevation,
+                              lambda plan, elevation: _path_spec(args, plan=plan, elevation=elevation),
+                              args.payload, robots, args.max_cases, one_path=args.path.startswith("csv"))
     out = args.out or str(SWEEP.root)
     options = dict(vars(args))
     result = sw.sweep(cases, robots, out, jobs=args.jobs, scheduler=args.scheduler, options=options)
@@ -370,52 +339,26 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def _baseline_sweep(args, out):
-    """The reduced sweep of the CI regression (preset ``baseline``), run or taken from its cache."""
-    from study.experiments import design, sweep as sw
-    from study.delta.library import load as load_robot
-
-    robot = load_robot(args.robot)
-    return sw.sweep(design.PRESETS["baseline"].cases(robot.name), robot, out, jobs=args.jobs,
-                    options={"preset": "baseline"})
-
-
 def cmd_regress(args) -> int:
-    from study.experiments import regress as rg
-    from study.io import read_metrics
-    from study.paths import BASELINE, ResultsDir, SweepDir
+    from study.delta.library import load as load_robot
+    from study.experiments import baseline as bl, regress as rg
+    from study.paths import BASELINE, SweepDir
 
-    baseline = SweepDir(args.baseline) if args.baseline else BASELINE
-    try:
-        old = read_metrics(baseline.metrics)
-    except FileNotFoundError:
-        raise StudyError(f"no baseline at {baseline.metrics}; create one with 'make baseline'") from None
-    except (ValueError, KeyError) as exc:
-        raise StudyError(f"the baseline {baseline.metrics} is unreadable: {str(exc).splitlines()[0]}") from None
-    result = _baseline_sweep(args, args.out or str(ResultsDir().regress.root))
-    comparison = rg.compare(read_metrics(SweepDir(result.out_dir).metrics), old)
+    comparison = bl.regress(load_robot(args.robot), SweepDir(args.baseline) if args.baseline else BASELINE,
+                            args.out, jobs=args.jobs)
     print(rg.format_report(comparison))
     return 0 if comparison.ok else 1
 
 
 def cmd_baseline(args) -> int:
-    from study.io import write_csv, write_json
-    from study.paths import BASELINE, ResultsDir
+    from study.delta.library import load as load_robot
+    from study.experiments import baseline as bl
+    from study.paths import BASELINE
 
-    if not args.reason.strip():
+    if not args.reason.strip():  # before the robot is read or anything runs
         raise StudyError("--reason must say why the baseline changes")
-    result = _baseline_sweep(args, ResultsDir().regress.root)
-    failed = result.metrics[result.metrics.status == "failed"]
-    if not failed.empty:
-        from study.experiments.cases import N_CHAINS
-        raise StudyError(f"{len(failed) // N_CHAINS} baseline cases failed; a baseline must not record failures "
-                         f"(first: {failed.iloc[0].message})")
-    manifest = json.loads(ResultsDir().regress.manifest.read_text())
-    manifest["reason"] = args.reason
-    columns = [c for c in result.metrics.columns if c != "case"]
-    write_csv(result.metrics[columns], BASELINE.metrics)
-    write_json(manifest, BASELINE.manifest)
-    print(f"baseline: {len(result.metrics)} rows -> {BASELINE.metrics} ({args.reason})")
+    rows = bl.rewrite(load_robot(args.robot), args.reason, jobs=args.jobs)
+    print(f"baseline: {rows} rows -> {BASELINE.metrics} ({args.reason})")
     return 0
 
 
@@ -508,22 +451,6 @@ def _warnings_note(caught: list) -> str:
             f"{first.category.__name__}: {_one_line(first.message)} at {where}); set DELTA_STUDY_DEBUG=1 to see each")
 
 
-def _one_blas_thread():
-    """One BLAS thread for the whole command (sweep workers get the same through their environment).
-
-    Every system here is small (at most a few hundred unknowns): BLAS threads bring nothing and, on a
-    shared 2-core machine, two OpenBLAS threads made ``delta-study paper`` 37-116 s instead of 3.8 s and
-    Exudyn's projection GEMM 8 ms instead of 40 us (issue 14). ``OPENBLAS_NUM_THREADS`` set by the user
-    wins; OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE are left alone.
-    """
-    from contextlib import nullcontext
-
-    from threadpoolctl import threadpool_limits
-    if os.environ.get("OPENBLAS_NUM_THREADS") or os.environ.get("OMP_NUM_THREADS"):
-        return nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run one command; every outcome other than success is one line on stderr and a non-zero exit.
 
@@ -533,7 +460,11 @@ def main(argv: list[str] | None = None) -> int:
     printed one by one but summed up in one line (``DELTA_STUDY_DEBUG=1`` shows them and any traceback).
     """
     debug = bool(os.environ.get("DELTA_STUDY_DEBUG"))
-    with _one_blas_thread(), warnings.catch_warnings(record=not debug) as caught:
+    from study.blas import one_thread
+
+    # One BLAS thread for the whole command (sweep workers get the same through their environment); a
+    # thread count the user set wins (study.blas: why, and what it measured).
+    with one_thread(), warnings.catch_warnings(record=not debug) as caught:
         caught = caught if caught is not None else []
         try:
             args = build_parser().parse_args(argv)

@@ -217,12 +217,17 @@ def write_csv(frame: pd.DataFrame, target: str | Path, float_format: str | None 
         dump_csv(frame, tmp, float_format=float_format, gzip=str(target).endswith(".gz"), gzip_level=gzip_level)
 
 
+#: The prefix of a table's per-variant-key columns (``v_solver``: the resolved value of the key ``solver``,
+#: empty where the row's pipeline has no such key); ``study.experiments.cases`` builds and reads them.
+VARIANT_PREFIX = "v_"
+
+
 def read_metrics(path: str | Path) -> pd.DataFrame:
     """A metrics table (sweep, baseline or cache entry): empty messages stay empty strings, blank
     numbers are NaN (a failed case has no metrics)."""
     head = pd.read_csv(path, nrows=0).columns
     text = {c: str for c in head if c in ("case", "message", "status", "label", "variant", "path", "robot",
-                                          "path_kind", "law", "start") or c.startswith("v_")}
+                                          "path_kind", "law", "start") or c.startswith(VARIANT_PREFIX)}
     frame = pd.read_csv(path, keep_default_na=False, na_values=[""], dtype=text)
     for c in text:
         if c not in ("status",):

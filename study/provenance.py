@@ -1,4 +1,7 @@
-"""Provenance of every result: package versions, git commit, date, machine."""
+"""Provenance of every result: package versions, git commit, date, machine.
+
+A leaf of the package: it imports no layer. The packages a result depends on beyond ``CORE_PACKAGES`` (each
+pipeline's engines) are the registry's to name (``study.pipelines.study_packages``); callers pass them."""
 
 from __future__ import annotations
 
@@ -13,17 +16,10 @@ from study.paths import ROOT
 CORE_PACKAGES = ("delta-study", "numpy", "scipy", "pandas")
 
 
-def all_packages() -> tuple[str, ...]:
-    """The core packages, matplotlib (figures) and every registered pipeline's engines."""
-    from study.pipelines import get_spec, pipeline_names
-    engines = [p for name in pipeline_names() for p in get_spec(name).packages]
-    return tuple(dict.fromkeys([*CORE_PACKAGES, "matplotlib", *engines]))
-
-
-def package_versions(packages: tuple[str, ...] | list[str] | None = None) -> dict[str, str | None]:
-    """Installed version of each package (None when it is not installed); default ``all_packages()``."""
+def package_versions(packages) -> dict[str, str | None]:
+    """Installed version of each of ``packages`` (None when it is not installed)."""
     out: dict[str, str | None] = {}
-    for name in packages if packages is not None else all_packages():
+    for name in packages:
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
@@ -43,11 +39,13 @@ def git_commit() -> str | None:
     return commit + ("+dirty" if dirty else "")
 
 
-def provenance() -> dict:
+def provenance(packages) -> dict:
+    """Date, git commit, Python, machine and the versions of ``packages`` (``study.pipelines.study_packages()``
+    for a result of the study)."""
     return {
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "git_commit": git_commit(),
         "python": platform.python_version(),
         "machine": f"{platform.system()} {platform.machine()}",
-        "packages": package_versions(),
+        "packages": package_versions(packages),
     }

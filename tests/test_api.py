@@ -13,6 +13,7 @@ import study
 from study import compare, load_robot, path, pipeline_names, pipeline_spec, run, validate
 from study.errors import ParameterError, UnreachableError, VariantError
 from study.paths import DEFAULT_ROBOT
+from study.pipelines import REFERENCE
 from study.delta.trajectory import PathSpec, Trajectory
 
 SHORT = dict(duration=0.02)  # 21 samples at 1 ms: enough to exercise every step, cheap to run
@@ -130,7 +131,7 @@ def test_run_accepts_a_trajectory_and_a_robot_file(robot):
     assert np.abs(check.reference.omega[[0, -1]]).max() < 1e-12
 
 
-@pytest.mark.parametrize("name", ["simplified", "exudyn", "mujoco", "lumped-mass"])
+@pytest.mark.parametrize("name", [n for n in pipeline_names() if n != REFERENCE])
 def test_every_builtin_pipeline_runs_within_its_stated_accuracy(robot, name):
     line = path(plan=120.0, **TINY)
     result, reference = run(name, robot, line), run("loop-closure", robot, line)

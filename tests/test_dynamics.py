@@ -99,7 +99,7 @@ def torques_along(robot, at, t, rods=True):
     P, V, A = at(t)
     theta = lc.inverse_kinematics(robot, P)
     omega = lc.arm_rates(robot, P, theta, V)
-    alpha = dynamics.arm_accelerations(robot, P, theta, omega, V, A)
+    alpha = lc.arm_accelerations(robot, P, theta, omega, V, A)
     return dynamics.reference_torques(robot, P, V, A, theta, omega, alpha, rods=rods), omega
 
 
@@ -154,7 +154,7 @@ def test_arm_accelerations_match_differences_of_the_closed_form_rates(robot):
         t = np.linspace(0.05, 0.95, 9) * duration
         P, V, A = at(t)
         theta = lc.inverse_kinematics(robot_m, P)
-        alpha = dynamics.arm_accelerations(robot_m, P, theta, lc.arm_rates(robot_m, P, theta, V), V, A)
+        alpha = lc.arm_accelerations(robot_m, P, theta, lc.arm_rates(robot_m, P, theta, V), V, A)
         h = 1e-5
 
         def omega(s):
@@ -185,7 +185,7 @@ def test_shares_add_up_on_the_paper_path(robot, paper_path):
     P, V, A = paper_path.position, paper_path.velocity, paper_path.acceleration
     theta = lc.inverse_kinematics(robot, P)
     omega = lc.arm_rates(robot, P, theta, V)
-    alpha = dynamics.arm_accelerations(robot, P, theta, omega, V, A)
+    alpha = lc.arm_accelerations(robot, P, theta, omega, V, A)
     result = dynamics.reference_torques(robot, P, V, A, theta, omega, alpha)
     # A = 0 on the constant-speed line, but omega changes along it: inertia and velocity parts are both
     # nonzero (the platform's G alpha and A - G alpha cancel); the three shares add up to one.

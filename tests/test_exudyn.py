@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from study.pipelines.exudyn import pipeline as exudyn_delta
-from study.pipelines.exudyn.pipeline import Options, initial_states
+from study.pipelines.exudyn.model import HermitePath, Options, initial_states
 from study.errors import SolverError
 from study.delta.kinematics import arm_rates, inverse_kinematics
 from study.pipelines import describe_pipeline, run_pipeline
@@ -150,7 +150,7 @@ def test_hermite_prescription_is_exact_at_samples_and_its_rate_is_the_derivative
     t = np.linspace(0.0, 0.1, 11)
     position = np.stack([np.sin(7 * t), t**3, np.cos(3 * t)], axis=1)
     velocity = np.stack([7 * np.cos(7 * t), 3 * t**2, -3 * np.sin(3 * t)], axis=1)
-    path = exudyn_delta._HermitePath(Trajectory(t, position, velocity, np.zeros_like(position)), position[0])
+    path = HermitePath(Trajectory(t, position, velocity, np.zeros_like(position)), position[0])
     for k, t_k in enumerate(t):
         for axis in range(3):
             assert path.offset(t_k, axis) == pytest.approx(position[k, axis] - position[0, axis], abs=1e-15)
@@ -237,12 +237,12 @@ def test_the_system_is_freed_after_a_run(robot, monkeypatch):
     alive after the run (~2.2 MiB per case)."""
     monitors = []
 
-    class Tracked(exudyn_delta._StepMonitor):
+    class Tracked(exudyn_delta.StepMonitor):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             monitors.append(weakref.ref(self))
 
-    monkeypatch.setattr(exudyn_delta, "_StepMonitor", Tracked)
+    monkeypatch.setattr(exudyn_delta, "StepMonitor", Tracked)
     exudyn_delta.run(robot, _short(robot, 45, 45, duration=0.005), TYPICAL)
     gc.collect()
     assert len(monitors) == 1 and monitors[0]() is None

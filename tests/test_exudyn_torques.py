@@ -14,7 +14,7 @@ import pytest
 
 from study.delta.dynamics import reference_torques
 from study.pipelines.exudyn import pipeline as exudyn_delta
-from study.pipelines.exudyn.pipeline import Options, arm_motion
+from study.pipelines.exudyn.model import Options, arm_motion
 from study.delta.trajectory import PathSpec
 
 # Issue 12's figure for exudyn: within 1e-6 of each chain's peak |tau| (measured 3-4e-9 with rods, the
@@ -99,12 +99,12 @@ def test_torques_do_not_depend_on_how_the_redundancy_is_resolved(robot, monkeypa
     1e-11 N m consistent, 2e-6 N m raw: the Newton tolerance)."""
     multipliers = {}
 
-    class Recording(exudyn_delta._StepMonitor):
+    class Recording(exudyn_delta.StepMonitor):
         def step(self, mbs, k):
             super().step(mbs, k)
             multipliers.setdefault(self.tag, []).append(np.array(mbs.systemData.GetAECoordinates()))
 
-    monkeypatch.setattr(exudyn_delta, "_StepMonitor", Recording)
+    monkeypatch.setattr(exudyn_delta, "StepMonitor", Recording)
     trajectory = _line(robot, 200, 45, dt=2e-3).head(25)
     results = {}
     for tag, modified in (("modified", True), ("full", False)):

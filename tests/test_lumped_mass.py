@@ -36,7 +36,7 @@ def test_lumped_model_is_the_reference_of_its_own_point_masses(robot, split):
         reference, _ = torques_along(equivalent_robot(robot_m, share), at, t)
         P, V, A = at(t)
         theta = lc.inverse_kinematics(robot_m, P)
-        alpha = dynamics.arm_accelerations(robot_m, P, theta, lc.arm_rates(robot_m, P, theta, V), V, A)
+        alpha = lc.arm_accelerations(robot_m, P, theta, lc.arm_rates(robot_m, P, theta, V), V, A)
         tau = lumped_mass.lumped_torques(robot_m, P, A, theta, alpha, share)
         assert np.abs(tau - reference.tau).max() < 1e-11 * np.abs(reference.tau).max()
 

@@ -4,7 +4,8 @@ numbers in the report are the ones in the result files."""
 import pandas as pd
 
 from study.experiments.paper_path import write_paper_data
-from study.report.writer import _fmt, write_report
+from study.report.figures.common import fmt as _fmt
+from study.report.writer import write_report
 from study.experiments.cases import PipelineChoice, build_cases, line_paths
 from study.experiments.sweep import sweep
 

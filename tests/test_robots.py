@@ -37,6 +37,18 @@ def test_resolve_names_paths_and_refuses_the_rest(tmp_path):
     assert "\n" not in text and "no_such_robot" in text and "rl5_1450" in text
 
 
+def test_a_name_of_models_wins_over_a_file_of_that_name_here(tmp_path, monkeypatch):
+    """One rule for the command line and the library: a name of models/ names that robot wherever the
+    study is run; a stray file of that name in the working folder does not change it."""
+    from study import load_robot
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "rl5_1450").write_text("not a robot file")
+    assert resolve("rl5_1450") == MODELS / "rl5_1450.toml"
+    assert load_robot("rl5_1450") == load("rl5_1450")
+    assert load_robot("rl5_1450").name != load().name
+
+
 @pytest.mark.parametrize("name", LIBRARY)
 def test_every_robot_runs_loop_closure_and_simplified_from_home(name):
     robot = load(name)

@@ -13,7 +13,7 @@ from study.pipelines.simplified.pipeline import run
 from study.pipelines.simplified.solver import Options
 from study.delta.trajectory import direction, straight_line
 
-LIMITS = {"theta": Options().accuracy_theta, "omega": Options().accuracy_omega}  # rad, rad/s
+LIMITS = {"theta": Options().abs_theta, "omega": Options().abs_omega}  # rad, rad/s
 
 
 def boundary_distance(robot, start, u):
@@ -111,6 +111,6 @@ def test_ordinary_paths_stay_ok_with_a_margin(robot, paper_path):
                                            start=robot.home + np.array([0.1, -0.05, 0.1]))):
         result = run(robot, path, {})
         assert result.status == "ok"
-        for name, limit in (("theta", options.accuracy_theta), ("omega", options.accuracy_omega),
-                            ("alpha", options.accuracy_alpha)):
+        for name, limit in (("theta", options.abs_theta), ("omega", options.abs_omega),
+                            ("alpha", options.abs_alpha)):
             assert np.max(result.extra[f"predicted_{name}_error"]) * options.estimate_safety < limit / 5

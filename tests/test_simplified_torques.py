@@ -19,7 +19,7 @@ from study.pipelines.simplified.rotations import matrix_from_angles
 from study.pipelines.simplified.solver import Options, solve_trajectory
 from study.delta.trajectory import PathSpec, direction, straight_line
 
-#: Issue 12's accuracy figure for rods=lumped (and rods=ignored against the reference without rods).
+#: Issue 12's accuracy figure for rod_mass=lumped (and rod_mass=ignored against the reference without rods).
 TAU_REL = 1e-6
 
 
@@ -117,11 +117,11 @@ def reference(robot, trajectory, rods):
                                                   ({"solver": "lstsq"}, 79, 1)],
                          ids=["default", "bryant123", "lstsq"])
 def test_torques_match_the_reference(robot, variant, seed, count):
-    # rods=lumped against the reference with rods, rods=ignored against the reference without: both exact
+    # rod_mass=lumped against the reference with rods, rod_mass=ignored against the reference without: both exact
     paths = random_paths(robot, seed=seed, count=count)
     for trajectory in paths:
         for rods, with_rods in (("lumped", True), ("ignored", False)):
-            result = run(robot, trajectory, SPEC.resolve({**variant, "rods": rods}))
+            result = run(robot, trajectory, SPEC.resolve({**variant, "rod_mass": rods}))
             assert result.status == "ok", result.message
             tau = reference(robot, trajectory, with_rods)
             error = np.max(np.abs(result.tau - tau), axis=0) / np.max(np.abs(tau), axis=0)
@@ -135,7 +135,7 @@ def test_ignoring_the_rods_changes_the_torques(robot):
     # the simplification as it stands is measurably different (a few % of peak): the variant does something
     trajectory = random_paths(robot, seed=5, count=0)[0]
     tau = reference(robot, trajectory, True)
-    ignored = run(robot, trajectory, SPEC.resolve({"rods": "ignored"})).tau
+    ignored = run(robot, trajectory, SPEC.resolve({"rod_mass": "ignored"})).tau
     share = np.max(np.abs(ignored - tau), axis=0) / np.max(np.abs(tau), axis=0)
     assert np.all(share > 1e-3)
 
@@ -208,16 +208,16 @@ def test_static_torques_balance_the_driving_force(robot, solved):
 def test_torque_status_and_variants(robot):
     trajectory = random_paths(robot, seed=3, count=0)[0]
     # a stated accuracy no computation meets: ill-conditioned, the message names the torque
-    strict = run(robot, trajectory, SPEC.resolve({}), Options(accuracy_tau=1e-18))
+    strict = run(robot, trajectory, SPEC.resolve({}), Options(rel_tau=1e-18))
     assert strict.status == "ill-conditioned" and "tau" in strict.message
-    assert strict.options["accuracy_tau"] == 1e-18
-    with pytest.raises(VariantError, match="rods"):
-        SPEC.resolve({"rods": "massless"})
+    assert strict.options["rel_tau"] == 1e-18
+    with pytest.raises(VariantError, match="rod_mass"):
+        SPEC.resolve({"rod_mass": "massless"})
     # a robot without a mass model: no torques, the kinematics as before
     bare = run(dataclasses.replace(robot, inertia=None), trajectory, SPEC.resolve({}))
     assert bare.tau is None and bare.status == "ok" and "predicted_tau_error" not in bare.extra
     assert SPEC.stated_accuracy(SPEC.resolve({})).rel_tau == TAU_REL
-    assert SPEC.stated_accuracy(SPEC.resolve({"rods": "ignored"})).rel_tau is None
+    assert SPEC.stated_accuracy(SPEC.resolve({"rod_mass": "ignored"})).rel_tau is None
     assert math.isfinite(float(np.max(strict.tau)))
 
 

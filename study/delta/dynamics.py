@@ -152,27 +152,6 @@ def _velocity_product(robot: Robot, P, V, theta, omega):
     return w, d, db, d2b
 
 
-def arm_accelerations(robot: Robot, P: np.ndarray, theta: np.ndarray, omega: np.ndarray, v: np.ndarray,
-                      a: np.ndarray) -> np.ndarray:
-    """alpha = d omega / dt (rad/s^2) in closed form, shape (n, 3).
-
-    From the second derivative of the constant forearm length |d_i| = Lf (module docstring):
-    alpha_i = (d_i . a - w_i) / (d_i . db_i/dtheta_i). Same signature as ``kinematics.arm_accelerations``
-    (issue of the accelerating paths) so the two can be cross-checked.
-
-    Parameters
-    ----------
-    P, v, a : ndarray, shape (n, 3)
-        Platform position (m), velocity (m/s), acceleration (m/s^2).
-    theta, omega : ndarray, shape (n, 3)
-        Arm angles (rad) and rates (rad/s) of the same motion.
-    """
-    P, theta, omega, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (P, theta, omega, v, a))
-    w, d, db, _ = _velocity_product(robot, P, v, theta, omega)
-    J_theta = np.einsum("...ij,...ij->...i", d, db)
-    return (np.einsum("...ij,...j->...i", d, a) - w) / J_theta
-
-
 def _generalised_forces(robot: Robot, inertia: Inertia, db: np.ndarray, G: np.ndarray, n_axis: np.ndarray,
                         acc_b: np.ndarray, acc_P: np.ndarray, rods: bool) -> np.ndarray:
     """sum over the forearms, rods and platform of [m a_G . dv_G/d omega_k + dH/dt . dw/d omega_k].
@@ -221,7 +200,7 @@ def reference_torques(robot: Robot, P: np.ndarray, V: np.ndarray, A: np.ndarray,
         Platform centre (m), velocity (m/s), acceleration (m/s^2).
     theta, omega, alpha : array_like, shape (n, 3)
         Arm angles (rad), rates (rad/s), accelerations (rad/s^2) of the same motion (e.g. from
-        ``kinematics.inverse_kinematics``, ``kinematics.arm_rates`` and ``arm_accelerations``).
+        ``kinematics.inverse_kinematics``, ``kinematics.arm_rates`` and ``kinematics.arm_accelerations``).
     rods : bool
         Include the six connecting rods' mass (the typical model); False leaves it out (the simplification).
 

@@ -42,8 +42,11 @@ def robot_names(models: Path = MODELS) -> list[str]:
 def resolve(name_or_path: str | Path, models: Path = MODELS) -> Path:
     """The robot file of a name from ``models/`` or of a path.
 
-    A name (no folder part, no ``.toml``) is looked up in ``models``; anything else is a path, which must
-    exist. Raises a one-line ParameterError naming the input and the known names otherwise.
+    The one rule of the study (the command line's ``--robot`` and ``study.load_robot`` alike): a name of
+    ``models`` (a file stem, no folder part, no ``.toml``) names that robot, even where a file of that name
+    lies in the working folder, so that a name means the same robot wherever the study is run; anything
+    else is a path, which must exist. Raises a one-line ParameterError naming the input and the known
+    names otherwise.
     """
     text = str(name_or_path).strip()
     names = robot_names(models)
@@ -59,6 +62,18 @@ def resolve(name_or_path: str | Path, models: Path = MODELS) -> Path:
 def load(name_or_path: str | Path | None = None, models: Path = MODELS) -> Robot:
     """The validated robot of a name or path (default: the study's robot)."""
     return load_robot(DEFAULT_ROBOT if name_or_path is None else resolve(name_or_path, models))
+
+
+def load_robots(names_or_paths=None, models: Path = MODELS) -> dict[str, Robot]:
+    """Robots by their ``[robot]`` name, each loaded by the one rule of ``resolve`` (default: the study's
+    robot); two different robots of one name are refused in one line (their cases would share a key)."""
+    robots: dict[str, Robot] = {}
+    for text in names_or_paths or [None]:
+        robot = load(text, models)
+        if robot.name in robots and robots[robot.name] != robot:
+            raise ParameterError(f"two robots are named {robot.name!r}; give each file its own [robot] name")
+        robots[robot.name] = robot
+    return robots
 
 
 def reach(robot: Robot) -> float:

@@ -23,11 +23,13 @@ import subprocess
 import sys
 import tempfile
 import time
-from contextlib import nullcontext
 
 import numpy as np
 
-from study.errors import VariantError
+from study.blas import one_thread, threads_text
+from study.errors import StudyError, VariantError
+from study.experiments.cases import PipelineChoice
+from study.experiments.design import BENCH_SOLVERS, BENCH_TOPOLOGIES
 from study.delta.robot import Robot
 from study.pipelines import parse_variant_args, run_pipeline
 from study.delta.trajectory import Trajectory
@@ -35,8 +37,6 @@ from study.delta.trajectory import Trajectory
 #: Single calls of the bare solve per round for ``median_call_us``: the median is stable to ~1 % at this
 #: count (~5 ms per round).
 BARE_SOLVE_CALLS = 200
-#: The simplified pipeline is benched with both exact solvers, whatever the default is.
-SIMPLIFIED_SOLVERS = ("lu", "block")
 
 _COLD_COMPILE_SCRIPT = """
 import time
@@ -48,23 +48,6 @@ robot = load_robot()
 run_pipeline("simplified", robot, straight_line(robot).head(3), {"solver": "block"})
 print(time.perf_counter() - start)
 """
-
-
-def _one_blas_thread():
-    """threadpoolctl's limit of one BLAS thread, or a no-op where threadpoolctl is missing."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
-
-
-def _blas_threads() -> str:
-    try:
-        from threadpoolctl import threadpool_info
-    except ImportError:
-        return f"not controlled (threadpoolctl missing; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')})"
-    return ", ".join(f"{i['internal_api']} {i['num_threads']}" for i in threadpool_info() if i["user_api"] == "blas")
 
 
 def bare_solve_us(n: int = 66, repeats: int = BARE_SOLVE_CALLS, seed: int = 0) -> float:
@@ -105,8 +88,9 @@ def cold_compile_seconds() -> float:
 
 
 def cases_for(pipelines: list[str], variants: dict[str, dict[str, str]] | None = None):
-    """(key, pipeline, overrides) of each case: ``NAME`` or ``NAME:key=value,key=value``; ``simplified``
-    expands to its default and to each of SIMPLIFIED_SOLVERS that is not the default."""
+    """(key, pipeline, overrides) of each case: ``NAME`` or ``NAME:key=value,key=value``; a pipeline of
+    ``design.BENCH_SOLVERS`` given bare expands to its default and to each of its listed values of the key
+    (the simplified model: each exact solver) that is not the default."""
     from study.pipelines import resolve_variant
 
     out = []
@@ -116,13 +100,33 @@ def cases_for(pipelines: list[str], variants: dict[str, dict[str, str]] | None =
         overrides.update(parse_variant_args([item for item in spec.split(",") if item]))
         resolve_variant(name, overrides)  # unknown pipelines, keys, values: VariantError now
         out.append((entry, name, overrides))
-        if name == "simplified" and not spec:
-            default = resolve_variant(name, overrides)["solver"]
-            out.extend((f"simplified:solver={s}", name, {**overrides, "solver": s})
-                       for s in SIMPLIFIED_SOLVERS if s != default)
+        if name in BENCH_SOLVERS and not spec:
+            key, values = BENCH_SOLVERS[name]
+            default = resolve_variant(name, overrides)[key]
+            out.extend((f"{name}:{key}={v}", name, {**overrides, key: v}) for v in values if v != default)
     keys = [key for key, _, _ in out]
     if len(set(keys)) != len(keys):
         raise VariantError(f"bench cases named twice: {', '.join(sorted(k for k in keys if keys.count(k) > 1))}")
+    return out
+
+
+def study_bench(robot: Robot, trajectory: Trajectory, names: list[str] | None = None, repeats: int = 5) -> dict:
+    """The bench of ``delta-study bench``: kinematics like for like, every case on the robot without its
+    mass model (no torques); then, apart under ``"torques"``, the torque pipelines with it (the cost of
+    each torque pipeline). ``names`` None: every pipeline and ``design.BENCH_TOPOLOGIES``."""
+    from dataclasses import replace
+
+    from study.pipelines import get_spec, pipeline_names
+
+    if not isinstance(repeats, int) or repeats < 1:
+        raise StudyError(f"--repeats must be at least 1, got {repeats}")
+    names = list(names or [*pipeline_names(), *BENCH_TOPOLOGIES])
+    spec_of = {n: get_spec(PipelineChoice.parse(n).name) for n in names}
+    kinematic = [n for n in names if not spec_of[n].needs_inertia]
+    out = bench(replace(robot, inertia=None), trajectory, kinematic, repeats=repeats)
+    torque = [n for n in names if "tau" in spec_of[n].quantities and not spec_of[n].reference]
+    if robot.inertia is not None and torque:
+        out["torques"] = bench(robot, trajectory, torque, repeats=repeats, cold_compile=False)
     return out
 
 
@@ -151,8 +155,8 @@ def bench(robot: Robot, trajectory: Trajectory, pipelines: list[str], repeats: i
     cases = cases_for(pipelines, variants)
     out: dict[str, dict] = {}
     resolved: dict[str, dict] = {}
-    with _one_blas_thread():
-        blas = _blas_threads()
+    with one_thread(respect_user=False):
+        blas = threads_text()
         for key, name, overrides in cases:
             start = time.perf_counter()
             result = run_pipeline(name, robot, trajectory, overrides)

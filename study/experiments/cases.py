@@ -14,6 +14,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 from study.errors import StudyError
+from study.io import VARIANT_PREFIX
 from study.delta.robot import Robot
 from study.pipelines import get_spec, parse_variant_args
 from study.pipelines.result import variant_label
@@ -23,7 +24,6 @@ from study.delta.trajectory import PathSpec, Trajectory
 CASE_KEY = ("robot", "pipeline", "variant", "path", "payload")
 #: The path's parameters as separate columns (NaN or empty where a kind of path has no such parameter).
 PATH_COLUMNS = ("path_kind", "law", "plan", "elevation", "speed", "distance", "duration", "dt", "start")
-VARIANT_PREFIX = "v_"
 #: Chains per case: every per-chain table has this many rows per case.
 N_CHAINS = 3
 
@@ -34,6 +34,18 @@ def variant_column(key: str) -> str:
 
 def variant_columns(frame_columns) -> list[str]:
     return sorted(c for c in frame_columns if c.startswith(VARIANT_PREFIX))
+
+
+def row_variant(row, columns, suffix: str = "") -> dict[str, str]:
+    """The variant a table row's ``v_<key>{suffix}`` columns among ``columns`` give (empty values: keys the
+    row's pipeline does not have)."""
+    out = {}
+    for c in columns:
+        if c.startswith(VARIANT_PREFIX) and c.endswith(suffix):
+            value = row[c]
+            if isinstance(value, str) and value != "":
+                out[c[len(VARIANT_PREFIX):len(c) - len(suffix)]] = value
+    return out
 
 
 @dataclass(frozen=True)

@@ -15,17 +15,30 @@ from pathlib import Path
 import pandas as pd
 
 from study.io import write_csv, write_json
-from study.experiments.metrics import chain_metrics
+from study.experiments.compare import Comparison, compare, reference_run
+from study.experiments.design import (CONVERGENCE_CHOICES, CONVERGENCE_DTS as DTS, MUJOCO_TIMESTEP_VARIANT,
+                                     MUJOCO_TIMESTEPS)
+from study.experiments.metrics import METRIC_COLUMNS
 from study.delta.robot import Robot
-from study.pipelines import REFERENCE, run_pipeline
+from study.pipelines import study_packages
 from study.provenance import provenance
 from study.experiments.cases import PipelineChoice
 from study.paths import ConvergenceDir
 from study.delta.trajectory import PathSpec
 
-CONVERGENCE_CHOICES = ("simplified:position=integrate,solver=lu", "exudyn:velocity=raw", "exudyn")
-DTS = (5e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)  # s: trajectory sample interval (each divides the 0.25 s path)
-MUJOCO_TIMESTEPS = (1e-3, 5e-4, 2.5e-4, 1.25e-4)  # s: MuJoCo step inside the 1 ms sample (divisors of it)
+
+
+#: Columns of the convergence table.
+CONVERGENCE_COLUMNS = ("choice", "pipeline", "variant", "dt", "chain", *METRIC_COLUMNS, "us_per_sample", "status",
+                       "message")
+
+
+def _rows(comparison: Comparison, choice: str, pipeline: str, dt: float) -> pd.DataFrame:
+    """The comparison's per-chain rows under the table's identity columns (``variant`` empty on a failure)."""
+    labels = {"choice": choice, "pipeline": pipeline, "dt": dt}
+    if not comparison.failed:
+        labels["variant"] = comparison.result.variant_label
+    return comparison.metric_rows(labels).reindex(columns=list(CONVERGENCE_COLUMNS))
 
 
 def convergence(robot: Robot, choices=CONVERGENCE_CHOICES, dts=DTS) -> pd.DataFrame:
@@ -35,23 +48,9 @@ def convergence(robot: Robot, choices=CONVERGENCE_CHOICES, dts=DTS) -> pd.DataFr
         choice = PipelineChoice.parse(text)
         for dt in dts:
             trajectory = PathSpec(dt=dt).trajectory(robot)
-            reference = run_pipeline(REFERENCE, robot, trajectory)
-            try:
-                result = run_pipeline(choice.name, robot, trajectory, dict(choice.overrides))
-            except Exception as exc:  # recorded, the table goes on
-                frames.append(pd.DataFrame([{"choice": str(choice), "pipeline": choice.name, "dt": dt,
-                                             "chain": c, "status": "failed",
-                                             "message": str(exc).splitlines()[0]} for c in (1, 2, 3)]))
-                continue
-            frame = chain_metrics(result, reference)
-            frame.insert(0, "dt", dt)
-            frame.insert(0, "variant", result.variant_label)
-            frame.insert(0, "pipeline", choice.name)
-            frame.insert(0, "choice", str(choice))
-            frame["us_per_sample"] = result.us_per_sample
-            frame["status"] = result.status
-            frame["message"] = result.message
-            frames.append(frame)
+            comparison = compare(robot, trajectory, choice.name, dict(choice.overrides),
+                                 reference=reference_run(robot, trajectory))
+            frames.append(_rows(comparison, str(choice), choice.name, dt))
     return pd.concat(frames, ignore_index=True)
 
 
@@ -63,20 +62,13 @@ def mujoco_timestep_convergence(robot: Robot, timesteps=MUJOCO_TIMESTEPS) -> pd.
     from study.pipelines.mujoco.pipeline import Options
 
     trajectory = PathSpec().trajectory(robot)
-    reference = run_pipeline(REFERENCE, robot, trajectory)
+    reference = reference_run(robot, trajectory)
     frames = []
     for timestep in timesteps:
-        result = run_pipeline("mujoco", robot, trajectory, {"method": "native"},
-                              options=replace(Options(), max_timestep=timestep))
-        frame = chain_metrics(result, reference)
-        frame.insert(0, "dt", result.options["timestep"])
-        frame.insert(0, "variant", result.variant_label)
-        frame.insert(0, "pipeline", "mujoco")
-        frame.insert(0, "choice", "mujoco (timestep)")
-        frame["us_per_sample"] = result.us_per_sample
-        frame["status"] = result.status
-        frame["message"] = result.message
-        frames.append(frame)
+        comparison = compare(robot, trajectory, "mujoco", MUJOCO_TIMESTEP_VARIANT,
+                             options=replace(Options(), max_timestep=timestep), reference=reference,
+                             record=False)
+        frames.append(_rows(comparison, "mujoco (timestep)", "mujoco", comparison.result.options["timestep"]))
     return pd.concat(frames, ignore_index=True)
 
 
@@ -87,5 +79,5 @@ def write_convergence(robot: Robot, out_dir: str | Path) -> Path:
     write_json({"kind": "dt-convergence", "choices": list(CONVERGENCE_CHOICES), "dts": list(DTS),
                 "mujoco_timesteps": list(MUJOCO_TIMESTEPS),
                 "path": "paper (plan 45, elevation 45 deg, 0.8 m/s, 0.25 s)", "robot": robot.to_dict(),
-                "provenance": provenance()}, folder.manifest)
+                "provenance": provenance(study_packages())}, folder.manifest)
     return folder.root

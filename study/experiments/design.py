@@ -1,11 +1,16 @@
-"""The study's own sets of cases: the choices of pipeline and variant, and the named presets of paths
-(``delta-study sweep --preset NAME``). Not an input of a case (a case is its pipeline, variant, path,
-robot and payload), so editing a preset keeps every cached case.
+"""The study's design: every named choice of it, in one place.
+
+Which pipelines and variants (``STUDY_CHOICES`` and the sets drawn from it), which paths (the named presets
+of ``delta-study sweep --preset NAME``, the paper's path and cycle), which comparisons (the paper's own,
+simplified against the typical model: ``PAPER_COMPARISON``; the convergence, bench and map choices; the
+choices each claim of the report is about). The modules that run them (sweep, paper_path, convergence,
+maps, bench, report) take these as their defaults and hold no choice of their own. Not an input of a case
+(a case is its pipeline, variant, path, robot and payload), so editing a choice keeps every cached case.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from study.experiments.cases import MAX_CASES, Case, PipelineChoice, build_cases, line_paths
 from study.errors import StudyError
@@ -72,6 +77,11 @@ class Preset:
         return cases
 
 
+def preset_cases(name: str, robots, max_cases: int = MAX_CASES) -> list[Case]:
+    """The cases of preset ``name`` on each of ``robots`` (names)."""
+    return [c for robot in robots for c in PRESETS[name].cases(robot, max_cases=max_cases)]
+
+
 #: The rest-to-rest line of the acceleration study (issue 11): 0.2 m in 0.25 s, cycloidal.
 REST_TO_REST = dict(law="cycloidal", distance=0.2, duration=0.25)
 #: The pick-and-place test cycle (25 mm up, 305 mm across, 25 mm down and back) in 0.5 s from home:
@@ -82,7 +92,7 @@ CYCLE = dict(kind="cycle", law="cycloidal", duration=0.5)
 MOTION_CHOICES = ("loop-closure", "simplified", "exudyn", "mujoco")
 #: The torque study: the torque pipelines with and without a 2 kg payload (issue 12); MuJoCo's tracking
 #: simulation runs on the paper step's cycle only (results/paper/cycle_samples.csv).
-TORQUE_CHOICES = ("loop-closure", "simplified", "simplified:rods=ignored", "exudyn",
+TORQUE_CHOICES = ("loop-closure", "simplified", "simplified:rod_mass=ignored", "exudyn",
                   "mujoco:drive=arms,method=projected", "lumped-mass", "lumped-mass:split=two-thirds")
 PAYLOADS = (0.0, 2.0)
 
@@ -110,3 +120,66 @@ PRESETS = {
 }
 
 
+
+
+#: The paper's path through every study choice (``delta-study paper``), and on it only: the paper's own
+#: 3-1-3 platform angles solved as MATLAB's linsolve would (unguarded LU), for its Figure 5. Not swept:
+#: where its first exact zero pivot falls (and the numbers turn NaN) depends on rounding, so its metrics
+#: are not reproducible across machines. And the candidate root cause under Newton (the paper's direct
+#: approach replaced by Newton): its prediction is that Newton diverges (refused under LU), recorded in
+#: status.csv.
+PAPER_PATH_CHOICES = (*STUDY_CHOICES, "simplified:orientation=euler313,solver=linsolve",
+                      "simplified:jacobian=heading-sign,solver=lu")
+#: The platform parameterizations whose Jacobian pattern Figure 4 draws: name -> simplified variant.
+SPARSITY_VARIANTS = {"hybrid": {}, "euler313": {"orientation": "euler313", "solver": "lu"}}
+#: The pick-and-place cycle the report draws through every pipeline (Figure 9 and the torque figure).
+CYCLE_PATH = PathSpec(kind="cycle", law="cycloidal", plan=45.0, duration=0.5)
+CYCLE_CHOICES = (*STUDY_CHOICES, "simplified:rod_mass=ignored", "mujoco:drive=arms,method=projected",
+                 "mujoco:drive=arms", "lumped-mass", "lumped-mass:split=two-thirds")
+
+#: Convergence with dt on the paper's path (Figure 7): the paper's direct approach, Exudyn's raw and
+#: projected velocities.
+CONVERGENCE_CHOICES = ("simplified:position=integrate,solver=lu", "exudyn:velocity=raw", "exudyn")
+CONVERGENCE_DTS = (5e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)  # s: trajectory sample interval (each divides the 0.25 s path)
+#: MuJoCo's native stepping against its own timestep inside the 1 ms sample (divisors of it), s.
+MUJOCO_TIMESTEPS = (1e-3, 5e-4, 2.5e-4, 1.25e-4)
+MUJOCO_TIMESTEP_VARIANT = {"method": "native"}
+
+#: The variant of the simplified model the deviation maps draw (a diagnostic: it states no accuracy).
+DEVIATION_PIPELINE = "simplified"
+DEVIATION_VARIANT = {"flarm": "azimuth", "solver": "lstsq"}
+
+#: The topology comparisons of the cost claim: each engine's typical model (its default, with rod bodies)
+#: against the same engine without them.
+COST_TOPOLOGIES = {"exudyn": "exudyn:rods=false", "mujoco": "mujoco:rods=false"}
+#: The bench: besides every pipeline's default, those topologies, and the simplified model with each of
+#: its exact solvers.
+BENCH_TOPOLOGIES = tuple(COST_TOPOLOGIES.values())
+BENCH_SOLVERS = {"simplified": ("solver", ("lu", "block"))}
+
+
+@dataclass(frozen=True)
+class PairComparison:
+    """Every variant of one pipeline (``subject``) against one fixed choice (``against``) on each path
+    both ran: per chain, max |theta_a - theta_b| and |omega_a - omega_b|."""
+
+    subject: str
+    against: PipelineChoice = field(default_factory=lambda: PipelineChoice("exudyn"))
+
+
+#: The paper's own comparison (its Figures 6-7, as numbers): every simplified variant against the typical
+#: model proper, with rods and velocities projected (Exudyn's default).
+PAPER_COMPARISON = PairComparison("simplified", PipelineChoice("exudyn"))
+
+#: The study choices the report's claims are about (resolved to their exact variants when rows are
+#: selected; the claims' rules and thresholds stay with the claims).
+STATED_MODEL = "simplified"
+HEADING_HYPOTHESIS = "simplified:flarm=azimuth,solver=lstsq"
+TYPICAL = "exudyn"
+TYPICAL_RAW = "exudyn:velocity=raw"
+DIRECT_APPROACH = "simplified:position=integrate,solver=lu"
+CANDIDATE = "simplified:position=integrate,jacobian=heading-sign,solver=lu"
+CANDIDATE_NEWTON = "simplified:jacobian=heading-sign,solver=lu"
+#: The study choices counted in Table 1.
+TABLE1_CHOICES = ("simplified", "simplified:orientation=euler313,solver=lstsq", "exudyn", "exudyn:rods=false",
+                  "mujoco")

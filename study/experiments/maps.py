@@ -42,28 +42,28 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from study.errors import StudyError
+from study.blas import single_threaded_workers
+from study.errors import StudyError, UnreachableError
+from study.experiments.compare import compare
+from study.experiments.design import DEVIATION_PIPELINE, DEVIATION_VARIANT
 from study.io import atomic_paths
-from study.delta.kinematics import arm_rate_jacobian, arm_rates, inverse_kinematics
+from study.delta.kinematics import arm_rate_jacobian, inverse_kinematics
 from study.delta.robot import Robot
 from study.paths import MapsDir, maps_dir
+from study.pipelines import study_packages
 from study.provenance import provenance
 from study.delta.library import reach, reachable_mask
 from study.delta.trajectory import straight_line
 
 SLICES = ("horizontal", "vertical")
-#: Variant of the simplified model mapped by ``deviation_map`` (a diagnostic: it states no accuracy).
-DEVIATION_VARIANT = {"flarm": "azimuth", "solver": "lstsq"}
 #: |omega_ref| below this fraction of the path's largest |omega_ref| is a chain at rest: its relative error
 #: is not defined (0/0), so it is left out of the maximum over chains.
 REST_FRACTION = 1e-9
@@ -214,26 +214,25 @@ def workspace_map(robot: Robot, name: str, options: MapOptions = MapOptions(), z
 
 
 def _deviation_at(robot: Robot, P0: np.ndarray, options: MapOptions) -> dict:
-    """Run the diagnostic variant and the loop closure on the short path from ``P0``."""
-    from study.pipelines import run_pipeline  # the registry (maps are not a pipeline module)
+    """Compare the diagnostic variant with the loop closure on the short path from ``P0``."""
     speed = options.speed_per_reach * (robot.L + robot.Lf)
     trajectory = straight_line(robot, plan=math.radians(options.plan_deg),
                                elevation=math.radians(options.elevation_deg), speed=speed,
                                duration=(options.samples - 1) * options.dt, dt=options.dt, start=P0)
-    try:
-        result = run_pipeline("simplified", robot, trajectory, DEVIATION_VARIANT)
-    except StudyError as exc:  # the loop closure refuses the path, or the solver stops
-        status = "refused" if type(exc).__name__ == "UnreachableError" else "error"
+    comparison = compare(robot, trajectory, DEVIATION_PIPELINE, DEVIATION_VARIANT)
+    if comparison.failed:
+        if not isinstance(comparison.error, StudyError):  # an engine's or a bug's: not a map value
+            raise comparison.error
+        # the loop closure refuses the path (it leaves the workspace), or the solver stops
+        status = "refused" if isinstance(comparison.error, UnreachableError) else "error"
         return {"status": status, "rel_omega_error": np.nan, "abs_theta_error": np.nan,
-                "message": str(exc).splitlines()[0][:200]}
-    theta_ref = inverse_kinematics(robot, trajectory.position)
-    omega_ref = arm_rates(robot, trajectory.position, theta_ref, trajectory.velocity)
-    peak = np.max(np.abs(omega_ref), axis=0)
+                "message": comparison.message[:200]}
+    metrics = comparison.metrics
+    peak = metrics.peak_omega.to_numpy()
     moving = peak > REST_FRACTION * max(peak.max(), np.finfo(float).tiny)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rel = np.max(np.abs(result.omega - omega_ref), axis=0) / peak
-    return {"status": result.status, "rel_omega_error": float(np.nanmax(np.where(moving, rel, np.nan))),
-            "abs_theta_error": float(np.max(np.abs(result.theta - theta_ref))), "message": result.message[:200]}
+    rel = metrics.rel_max_omega_error.to_numpy()
+    return {"status": comparison.status, "rel_omega_error": float(np.nanmax(np.where(moving, rel, np.nan))),
+            "abs_theta_error": float(metrics.max_abs_theta_error.max()), "message": comparison.message[:200]}
 
 
 def _deviation_chunk(robot: Robot, points: np.ndarray, options: MapOptions) -> list[dict]:
@@ -244,32 +243,11 @@ def _deviation_chunk(robot: Robot, points: np.ndarray, options: MapOptions) -> l
 #: Points per task of the deviation workers: small enough to balance two workers, large enough that the
 #: pickling of a task (a Robot and a few points) is negligible against its ~0.3 s of solving.
 DEVIATION_CHUNK = 8
-#: BLAS thread-count variables set to 1 in the deviation workers (unless the user set them): the 63 x 63
-#: systems gain nothing from BLAS threads, and on this 2-core machine default threading made one run of the
-#: diagnostic variant 10x slower (0.30 s against 0.029 s, measured on a 3-sample path).
-BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-@contextmanager
-def _single_threaded_blas():
-    saved = {key: os.environ.get(key) for key in BLAS_THREAD_VARIABLES}
-    for key in BLAS_THREAD_VARIABLES:
-        os.environ.setdefault(key, "1")
-    try:
-        yield
-    finally:
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
-
-
 def deviation_map(robot: Robot, name: str, options: MapOptions = MapOptions(), z_w: float | None = None,
                   jobs: int = 1) -> pd.DataFrame:
     """``deviation.csv``: both slices on the coarse grid, one row per grid point (module docstring).
 
-    The runs go to ``jobs`` spawned worker processes with one BLAS thread each (``BLAS_THREAD_VARIABLES``);
+    The runs go to ``jobs`` spawned worker processes with one BLAS thread each (``study.blas``);
     the table does not depend on ``jobs``.
     """
     if not isinstance(jobs, int) or jobs < 1:
@@ -283,7 +261,7 @@ def deviation_map(robot: Robot, name: str, options: MapOptions = MapOptions(), z
     inside = np.flatnonzero(frame.reachable.to_numpy())
     points = frame[["x", "y", "z"]].to_numpy()[inside]
     chunks = [points[k:k + DEVIATION_CHUNK] for k in range(0, len(points), DEVIATION_CHUNK)]
-    with _single_threaded_blas(), ProcessPoolExecutor(max_workers=jobs,
+    with single_threaded_workers(), ProcessPoolExecutor(max_workers=jobs,
                                                        mp_context=multiprocessing.get_context("spawn")) as pool:
         rows = [row for chunk in pool.map(_deviation_chunk, [robot] * len(chunks), chunks,
                                           [options] * len(chunks)) for row in chunk]
@@ -322,7 +300,7 @@ def compute_maps(robot: Robot, name: str, results: Path, options: MapOptions = M
     manifest = {"robot_name": name, "robot": robot.to_dict(), "working_height": z_w,
                 "slices": {"horizontal": f"z = {z_w:.6g} m", "vertical": "plane of e_z and chain 1's e_r, u = s"},
                 "deviation_variant": DEVIATION_VARIANT, "options": asdict(options), "jobs": jobs, "seconds": seconds,
-                "tables": [p.name for p in tables], "provenance": provenance()}
+                "tables": [p.name for p in tables], "provenance": provenance(study_packages())}
     folder.root.mkdir(parents=True, exist_ok=True)
     targets = [*tables, folder.manifest]
     with atomic_paths(*targets) as temporaries:

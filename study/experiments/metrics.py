@@ -30,6 +30,11 @@ METRIC_UNITS = {"max_abs_theta_error": "rad", "max_abs_omega_error": "rad/s", "r
                 "max_path_cond": "1 (2-norm condition of L dtheta/dP along the path)"}
 
 
+#: Sample times of a result and its reference must agree to this (s). Both are t_k = k dt computed the same
+#: way from one trajectory; 1e-12 s admits rounding of k dt and nothing a different sampling could give.
+TIME_MATCH_ATOL = 1e-12
+
+
 def _error_columns(name: str, value, reference) -> dict:
     """max |d|, max |d| / peak |reference| and the peak per chain of one optional (n, 3) quantity."""
     if value is None or reference is None:
@@ -48,7 +53,7 @@ def chain_metrics(result: PipelineResult, reference: PipelineResult) -> pd.DataF
     result, reference : PipelineResult
         On the same trajectory (same sample times).
     """
-    if result.n != reference.n or not np.allclose(result.t, reference.t, rtol=0, atol=1e-12):
+    if result.n != reference.n or not np.allclose(result.t, reference.t, rtol=0, atol=TIME_MATCH_ATOL):
         raise ValueError("result and reference are not sampled at the same times")
     # np.max (not nanmax): a sample the pipeline did not compute (NaN) must not read as 'no error'.
     d_theta = np.abs(result.theta - reference.theta)

@@ -24,11 +24,13 @@ import pandas as pd
 from study.delta import kinematics as lc
 from study.io import write_csv, write_json
 from study.delta.robot import Robot
-from study.experiments.cases import PipelineChoice
+from study.experiments.cases import PipelineChoice, variant_column
 from study.paths import PaperDir
-from study.pipelines import REFERENCE, describe_pipeline, get_spec, run_pipeline
+from study.experiments.compare import compare, reference_run
+from study.pipelines import describe_pipeline, get_spec
+from study.pipelines import study_packages
 from study.provenance import provenance
-from study.experiments.design import STUDY_CHOICES
+from study.experiments.design import CYCLE_CHOICES, CYCLE_PATH, PAPER_PATH_CHOICES, SPARSITY_VARIANTS
 from study.delta.trajectory import PathSpec, Trajectory
 
 
@@ -66,7 +68,7 @@ def _extras_frame(result) -> pd.DataFrame | None:
                 columns[f"{name}_{c}"] = values[:, c]
     frame = pd.DataFrame(columns)
     for key, value in sorted(result.variant.items(), reverse=True):
-        frame.insert(0, f"v_{key}", value)
+        frame.insert(0, variant_column(key), value)
     frame.insert(0, "variant", result.variant_label)
     frame.insert(0, "pipeline", result.pipeline)
     frame.insert(0, "label", get_spec(result.pipeline).short_label(result.variant))
@@ -82,38 +84,22 @@ def jacobian_sparsity_frame(described: dict) -> pd.DataFrame:
     return pd.DataFrame({"row": nonzeros[:, 0], "col": nonzeros[:, 1], "n_rows": n_rows, "n_cols": n_cols})
 
 
-#: On the paper's path only: the paper's own 3-1-3 platform angles solved as MATLAB's linsolve would
-#: (unguarded LU), for its Figure 5. Not swept: where its first exact zero pivot falls (and the numbers
-#: turn NaN) depends on rounding, so its metrics are not reproducible across machines.
-#: And the candidate root cause under Newton (the paper's direct approach replaced by Newton): its
-#: prediction is that Newton diverges (refused under LU), recorded in status.csv.
-PAPER_PATH_CHOICES = (*STUDY_CHOICES, "simplified:orientation=euler313,solver=linsolve",
-                      "simplified:jacobian=heading-sign,solver=lu")
-
-
-#: The platform parameterizations whose Jacobian pattern Figure 4 draws: name -> simplified variant.
-SPARSITY_VARIANTS = {"hybrid": {}, "euler313": {"orientation": "euler313", "solver": "lu"}}
-
-
 def path_samples(robot: Robot, trajectory: Trajectory, choices) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
     """Every choice on one trajectory: tidy samples with the reference beside them, the extra series, and
     each choice's status (a refused or failed choice is kept as a finding)."""
-    reference = run_pipeline(REFERENCE, robot, trajectory)
+    reference = reference_run(robot, trajectory)
     samples, extras, status = [], [], []
     for text in choices:
         choice = PipelineChoice.parse(text)
-        try:
-            result = run_pipeline(choice.name, robot, trajectory, dict(choice.overrides))
-        except Exception as exc:  # a refused choice is kept as a finding
-            status.append({"choice": str(choice), "pipeline": choice.name, "status": "failed",
-                           "message": str(exc).splitlines()[0]})
+        comparison = compare(robot, trajectory, choice.name, dict(choice.overrides), reference=reference)
+        if comparison.failed:  # a refused choice is kept as a finding
+            status.append({"choice": str(choice), "pipeline": choice.name, "status": comparison.status,
+                           "message": comparison.message})
             continue
-        frame = result.to_frame()
-        for name in ("theta", "omega", "alpha", "tau"):
-            ref = getattr(reference, name)
-            frame[f"{name}_ref"] = ref.reshape(-1) if ref is not None else np.nan
+        result = comparison.result
+        frame = comparison.samples()
         for key, value in sorted(result.variant.items(), reverse=True):
-            frame.insert(2, f"v_{key}", value)
+            frame.insert(2, variant_column(key), value)
         frame.insert(0, "label", get_spec(result.pipeline).short_label(result.variant))
         samples.append(frame)
         extra = _extras_frame(result)
@@ -125,12 +111,6 @@ def path_samples(robot: Robot, trajectory: Trajectory, choices) -> tuple[pd.Data
     extras_frame = (pd.concat(extras, ignore_index=True) if extras
                     else pd.DataFrame(columns=["label", "pipeline", "variant", "t"]))
     return pd.concat(samples, ignore_index=True), extras_frame, pd.DataFrame(status)
-
-
-#: The pick-and-place cycle the report draws through every pipeline (Figure 9 and the torque figure).
-CYCLE_PATH = PathSpec(kind="cycle", law="cycloidal", plan=45.0, duration=0.5)
-CYCLE_CHOICES = (*STUDY_CHOICES, "simplified:rods=ignored", "mujoco:drive=arms,method=projected",
-                 "mujoco:drive=arms", "lumped-mass", "lumped-mass:split=two-thirds")
 
 
 def write_paper_data(robot: Robot, out_dir: str | Path, choices=PAPER_PATH_CHOICES,
@@ -171,5 +151,5 @@ def write_paper_data(robot: Robot, out_dir: str | Path, choices=PAPER_PATH_CHOIC
     write_json({"kind": "paper-path", "path": trajectory.label, "robot": robot.to_dict(),
                 "choices": list(choices), "cycle": {"path": CYCLE_PATH.trajectory(robot).label,
                                                     "choices": list(cycle_choices)},
-                "provenance": provenance()}, folder.manifest)
+                "provenance": provenance(study_packages())}, folder.manifest)
     return folder.root

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from study.experiments.cases import CASE_KEY, N_CHAINS, variant_columns
+from study.experiments.cases import CASE_KEY, N_CHAINS, row_variant, variant_columns
 from study.pipelines import get_spec
 from study.pipelines.spec import QUANTITY_METRICS, compared_metrics
 
@@ -103,7 +103,7 @@ def compare(new: pd.DataFrame, old: pd.DataFrame) -> Comparison:
     rows = []
     for _, row in present.iterrows():
         spec = get_spec(row["pipeline"])
-        variant = {c[len("v_"):-len("_new")]: row[c] for c in v_cols if isinstance(row[c], str) and row[c] != ""}
+        variant = row_variant(row, v_cols, suffix="_new")
         tolerance = spec.tolerances(spec.resolve(variant))
         for metric in compared_metrics(spec.quantities):
             if f"{metric}_old" not in row or f"{metric}_new" not in row:

@@ -49,6 +49,15 @@ def pipeline_names() -> list[str]:
     return [*BUILTIN, *_REGISTERED]
 
 
+def study_packages() -> tuple[str, ...]:
+    """What a result of the study depends on: the core packages, matplotlib (figures) and every registered
+    pipeline's engines (for ``study.provenance.provenance``)."""
+    from study.provenance import CORE_PACKAGES
+
+    engines = [p for name in pipeline_names() for p in get_spec(name).packages]
+    return tuple(dict.fromkeys([*CORE_PACKAGES, "matplotlib", *engines]))
+
+
 def get_spec(name: str) -> PipelineSpec:
     """The spec of pipeline ``name``; VariantError for an unknown name."""
     if name in _REGISTERED:

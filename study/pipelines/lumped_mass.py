@@ -39,9 +39,9 @@ import time
 
 import numpy as np
 
-from study.delta.dynamics import arm_accelerations, platform_jacobian, require_inertia
+from study.delta.dynamics import platform_jacobian, require_inertia
 from study.errors import VariantError
-from study.delta.kinematics import arm_rates, forearm_vectors, inverse_kinematics
+from study.delta.kinematics import arm_accelerations, arm_rates, forearm_vectors, inverse_kinematics
 from study.delta.robot import E_Z, Robot
 from study.pipelines.result import PipelineResult
 from study.pipelines.spec import Accuracy, PipelineSpec, absolute

@@ -19,8 +19,9 @@ What a table promises (issue 16):
   worker processes die with their parent and ignore Ctrl-C (the parent alone reports it, in one line).
 
 Outputs in ``DIR`` (``study.paths.SweepDir``): ``metrics.csv`` (one row per case and chain),
-``samples.csv.gz`` (tidy per-sample data with the reference beside it), ``paper_comparison.csv`` (simplified
-against the typical model per chain: the paper's own comparison) and ``manifest.json`` (provenance).
+``samples.csv.gz`` (tidy per-sample data with the reference beside it), ``paper_comparison.csv`` (the study's
+declared pairing per chain, ``design.PAPER_COMPARISON``: simplified against the typical model) and
+``manifest.json`` (provenance).
 """
 
 from __future__ import annotations
@@ -37,13 +38,17 @@ from pathlib import Path
 
 import pandas as pd
 
-from study.experiments.cases import CASE_KEY, N_CHAINS, PATH_COLUMNS, Case, PipelineChoice, variant_columns
+from study.experiments.cases import (CASE_KEY, N_CHAINS, PATH_COLUMNS, Case, PipelineChoice, row_variant,
+                                    variant_columns)
 from study.errors import StudyError, VariantError
 from study.io import atomic_path, read_metrics, sha256_file, write_csv, write_json
+from study.experiments.design import PAPER_COMPARISON, PairComparison
 from study.experiments.metrics import METRIC_UNITS, pair_metrics
 from study.delta.robot import Robot
 from study.paths import SweepDir
 from study.pipelines import get_spec, parse_variant_args
+from study.pipelines.result import variant_label
+from study.pipelines import study_packages
 from study.provenance import provenance
 from study.experiments.sweep.cache import (CacheEntry, aggregates_verify, cases_digest, code_fingerprint, folder_lock,
                                           remove_stale_temporaries)
@@ -101,28 +106,25 @@ def _write_samples(entries: list[CacheEntry], metrics: pd.DataFrame, v_cols: lis
     return rows
 
 
-#: The typical model proper for the paper's comparison: with rods, velocities projected (its default).
-TYPICAL = PipelineChoice("exudyn")
-
-
-def paper_comparison(entries: list[CacheEntry], metrics: pd.DataFrame) -> pd.DataFrame:
-    """Every simplified variant against the typical model (``TYPICAL``) on each shared path, per chain:
-    the paper's Figures 6-7 comparison, as numbers. Linear in the number of cases: the typical model's
-    samples are read once per path."""
+def paper_comparison(entries: list[CacheEntry], metrics: pd.DataFrame,
+                     pairing: PairComparison = PAPER_COMPARISON) -> pd.DataFrame:
+    """Every variant of ``pairing.subject`` against ``pairing.against`` on each shared path, per chain (the
+    study's declared pairing, ``study.experiments.design.PAPER_COMPARISON``: simplified against the typical
+    model, the paper's Figures 6-7 as numbers). Linear in the number of cases: the other choice's samples
+    are read once per path."""
     columns = ["label", "variant", "robot", "path", "plan", "elevation", "chain", "max_abs_theta_difference",
                "max_abs_omega_difference"]
     by_key = {e.key: e for e in entries}
     cases = metrics.drop_duplicates("case")
-    typical_label = TYPICAL.resolved()
-    typical_variant = " ".join(f"{k}={typical_label[k]}" for k in sorted(typical_label))
-    typical = cases[(cases.pipeline == TYPICAL.name) & (cases.variant == typical_variant)
+    against = pairing.against
+    typical = cases[(cases.pipeline == against.name) & (cases.variant == variant_label(against.resolved()))
                     & (cases.status != "failed")]
     typical_of = {(r.robot, r.path, r.payload): r.case for r in typical.itertuples()}
     rows = []
     cols = ["t", "chain", "theta", "omega"]
     read = lambda key: pd.read_csv(by_key[key].samples, usecols=cols)  # noqa: E731
     loaded: dict[str, pd.DataFrame] = {}
-    for r in cases[(cases.pipeline == "simplified") & (cases.status != "failed")].itertuples():
+    for r in cases[(cases.pipeline == pairing.subject) & (cases.status != "failed")].itertuples():
         other = typical_of.get((r.robot, r.path, r.payload))
         if other is None:
             continue
@@ -215,7 +217,8 @@ def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | 
                     "cases_digest": digest, "tables": tables, "code_fingerprints": fingerprints,
                     "robots": {name: r.to_dict() for name, r in robots.items()},
                     "robot": next(iter(robots.values())).to_dict(), "units": UNITS,
-                    "pipelines": _pipeline_facts(metrics), "provenance": provenance()}, folder.manifest)
+                    "pipelines": _pipeline_facts(metrics), "provenance": provenance(study_packages())},
+                   folder.manifest)
     return SweepResult(metrics, folder.root, len(keyed), len(todo), len(keyed) - len(todo), len(failures),
                        seconds, failures, recomputed)
 
@@ -226,7 +229,7 @@ def _pipeline_facts(metrics: pd.DataFrame) -> dict:
     v_cols = variant_columns(metrics.columns)
     for _, r in metrics.drop_duplicates("label").iterrows():
         spec = get_spec(r.pipeline)
-        variant = {c[len("v_"):]: r[c] for c in v_cols if r[c] != ""}
+        variant = row_variant(r, v_cols)
         accuracy = spec.stated_accuracy(spec.resolve(variant))
         out[r.label] = {"pipeline": r.pipeline, "variant": variant, "packages": list(spec.packages),
                         "accuracy": accuracy.text() if accuracy else "none stated (a diagnostic variant)"}
@@ -252,6 +255,29 @@ def _failures(metrics: pd.DataFrame) -> list[str]:
 UNITS = {"plan": "deg", "elevation": "deg", "speed": "m/s", "distance": "m", "duration": "s", "dt": "s",
          "t": "s", "payload": "kg", "start": "m", "theta": "rad", "omega": "rad/s", "alpha": "rad/s^2",
          "tau": "N m", **METRIC_UNITS, "us_per_sample": "us", "setup_ms": "ms"}
+
+
+def grid_cases(names: list[str] | None, variant_args: list[str] | None, plans: str, elevations: str, path_at,
+               payloads: str, robots, max_cases: int, one_path: bool = False) -> list[Case]:
+    """The cases of a sweep over a grid of directions (``delta-study sweep`` without a preset).
+
+    ``names``: pipeline choices (default ``design.STUDY_CHOICES``), ``variant_args`` applied to each that
+    has the key (``check_choices``); ``plans``, ``elevations``, ``payloads``: ranges as text
+    (``parse_range``: deg, deg, kg); ``path_at(plan, elevation)`` the ``PathSpec`` of one direction;
+    ``one_path``: the path does not depend on the direction (a CSV path), the first direction only.
+    """
+    from study.experiments.cases import build_cases, parse_range
+    from study.experiments.design import STUDY_CHOICES
+
+    choices = check_choices([PipelineChoice.parse(n) for n in names or STUDY_CHOICES], variant_args)
+    plan_values = parse_range(plans, "--plan")
+    elevation_values = parse_range(elevations, "--elevation")
+    if one_path:
+        paths = [path_at(plan_values[0], elevation_values[0])]
+    else:
+        paths = [path_at(p, e) for e in elevation_values for p in plan_values]
+    return build_cases(choices, list(dict.fromkeys(paths)), tuple(robots),
+                       tuple(parse_range(payloads, "--payload")), max_cases=max_cases)
 
 
 def check_choices(choices: list[PipelineChoice], variant_args: list[str] | None) -> list[PipelineChoice]:

@@ -21,10 +21,11 @@ from study.pipelines import REFERENCE, get_spec
 from study.provenance import CORE_PACKAGES, package_versions
 
 
-#: The study's own code every case runs (the path, the reference, the metrics, this module); each pipeline
-#: adds its declared ``sources``. Report, figures and command line are not inputs of a case.
+#: The study's own code every case runs (the path, the reference, the comparison, the metrics, this
+#: module); each pipeline adds its declared ``sources``. Report, figures and command line are not inputs of a case.
 CORE_SOURCES = ("study/delta/robot.py", "study/delta/trajectory.py", "study/delta/kinematics.py", "study/pipelines/__init__.py",
-                "study/pipelines/spec.py", "study/experiments/cases.py", "study/pipelines/result.py", "study/experiments/metrics.py", "study/experiments/sweep")
+                "study/pipelines/spec.py", "study/experiments/cases.py", "study/pipelines/result.py", "study/experiments/metrics.py",
+                "study/experiments/compare.py", "study/experiments/sweep")
 
 
 def _source_files(entry: str) -> list[Path]:

@@ -11,20 +11,20 @@ import signal
 import sys
 import time
 from collections.abc import Mapping
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import pandas as pd
 
+from study.blas import single_threaded_workers
 from study.delta.robot import Robot
 from study.errors import StudyError
-from study.experiments.cases import N_CHAINS, Case
-from study.experiments.metrics import METRIC_COLUMNS, chain_metrics
-from study.pipelines import REFERENCE, run_pipeline
+from study.experiments.cases import Case
+from study.experiments.compare import RUN_COLUMNS, compare
+from study.experiments.metrics import METRIC_COLUMNS
 
 
 #: Per-chain metric columns after the case's own columns (``Case.columns``) and ``chain``.
-RESULT_COLUMNS = (*METRIC_COLUMNS, "us_per_sample", "setup_ms", "status", "message")
+RESULT_COLUMNS = (*METRIC_COLUMNS, *RUN_COLUMNS)
 #: Per-sample columns after the case's own columns.
 SAMPLE_VALUES = ("t", "chain", "theta", "omega", "alpha", "tau", "theta_ref", "omega_ref", "alpha_ref",
                  "tau_ref", "residual", "cond", "rank")
@@ -45,38 +45,18 @@ def _robot_of(case: Case, robots: Mapping[str, Robot]) -> Robot:
 
 
 def run_case(case: Case, robot: Robot) -> CaseOutput:
-    """Run one case and its loop-closure reference; a failure becomes a recorded row, not an exception.
-
-    An unreachable path is a failure of the case (recorded) rather than of the sweep.
+    """Run one case and its loop-closure reference (``study.experiments.compare``); a failure becomes a
+    recorded row, not an exception. An unreachable path is a failure of the case rather than of the sweep.
     """
     labels = case.columns()
-    try:
-        trajectory = case.trajectory(robot)
-        reference = run_pipeline(REFERENCE, robot, trajectory)
-        result = run_pipeline(case.pipeline, robot, trajectory, dict(case.variant))
-    except Exception as exc:  # recorded, the sweep goes on
-        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        if not isinstance(exc, StudyError):
-            message = f"{type(exc).__name__}: {message}"
-        metrics = pd.DataFrame([{**labels, "chain": chain, "status": "failed", "message": message}
-                                for chain in range(1, N_CHAINS + 1)])
-        return CaseOutput(metrics.reindex(columns=[*labels, "chain", *RESULT_COLUMNS]),
-                          pd.DataFrame(columns=list(SAMPLE_VALUES)))
-    metrics = chain_metrics(result, reference)
-    metrics["us_per_sample"] = result.us_per_sample
-    metrics["setup_ms"] = 1e3 * result.setup_seconds
-    metrics["status"] = result.status
-    metrics["message"] = result.message
-    for key, value in labels.items():
-        metrics[key] = value
-    samples = result.to_frame()
-    for name in ("theta", "omega", "alpha", "tau"):
-        ref = getattr(reference, name)
-        samples[f"{name}_ref"] = ref.reshape(-1) if ref is not None else float("nan")
+    comparison = compare(robot, case, case.pipeline, dict(case.variant))
+    metrics = comparison.metric_rows(labels)
+    if comparison.failed:
+        return CaseOutput(metrics, pd.DataFrame(columns=list(SAMPLE_VALUES)))
     # the per-sample values only: the case's own columns are its metrics rows' (added once per case when
     # the aggregate is written, not once per sample in every cached file)
-    return CaseOutput(metrics.reindex(columns=[*labels, "chain", *RESULT_COLUMNS]),
-                      samples.reindex(columns=list(SAMPLE_VALUES)), result.options)
+    return CaseOutput(metrics, comparison.samples().reindex(columns=list(SAMPLE_VALUES)),
+                      comparison.result.options)
 
 
 
@@ -123,7 +103,7 @@ def run_cases(todo: list[tuple[str, Case]], robots: Mapping[str, Robot], jobs: i
     # The environment must hold while the workers start, which happens on the first submit, not when the
     # pool is made (a regression made every worker run two BLAS threads on two cores: azimuth cases 4 x
     # slower): the whole life of the pool is inside it.
-    with _single_threaded_blas():
+    with single_threaded_workers():
         pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_worker_init)
         try:
             futures = {pool.submit(_run_case_for, case, robots): key for key, case in todo}
@@ -153,32 +133,6 @@ def _worker_init() -> None:
             pass
         if os.getppid() == 1:  # the parent died before prctl took effect
             os._exit(1)
-
-
-#: BLAS thread-count variables the spawned workers inherit (OpenBLAS, OpenMP, MKL).
-_BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-@contextmanager
-def _single_threaded_blas():
-    """One BLAS thread per worker process while the pool lives (unless the user set a count).
-
-    The cases solve small (63 x 63) systems: BLAS threads bring nothing there, and N worker processes
-    each starting one thread per core oversubscribe the machine. Measured on this 2-core machine, 4
-    cases of ``simplified:flarm=azimuth,solver=lstsq`` with --jobs 2: 26.1 s with default threading,
-    3.9 s with one thread per worker.
-    """
-    saved = {name: os.environ.get(name) for name in _BLAS_THREAD_VARIABLES}
-    for name in _BLAS_THREAD_VARIABLES:
-        os.environ.setdefault(name, "1")
-    try:
-        yield
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
 
 
 #: Seconds to wait for a Dask scheduler before giving up with a one-line error.

@@ -44,8 +44,8 @@ Read-out: theta_i = qpos of hinge ``arm{i}`` (its axis is +e_t, so the angle is 
 ``residual`` = the largest anchor distance |p1 - p2| over all connects (m), from ``efc_pos``. Any MuJoCo
 warning (``data.warning``) or NaN is a SolverError; a model MuJoCo refuses is a one-line SolverError.
 
-Honest status (issue 16): ``status == "ok"`` promises |d theta| < ``Options.angle_accuracy`` and
-|d omega| < ``Options.rate_accuracy`` x the chain's peak |omega| against the exact kinematics of the
+Honest status (issue 16): ``status == "ok"`` promises |d theta| < ``Options.abs_theta`` and
+|d omega| < ``Options.rel_omega`` x the chain's peak |omega| against the exact kinematics of the
 path. At each sample the pipeline computes, from MuJoCo's own data, what its state implies:
 
 - the violation it leaves: with J = ``efc_J`` split into the dependent (non-slide) and slide columns,
@@ -157,11 +157,11 @@ class Options:
     rank_tolerance : float
         Singular values of the dependent Jacobian below rank_tolerance * s_max count as zero (rank, and
         the least-squares cut-off; also in the accuracy indicator).
-    angle_accuracy : float
+    abs_theta : float
         The promise of ``status == "ok"`` for theta (rad): the issue's acceptance threshold 1e-5 rad.
-    rate_accuracy : float
+    rel_omega : float
         The promise for omega, as a fraction of the chain's peak |omega| (issue 16: 1e-3).
-    torque_accuracy : float
+    rel_tau : float
         drive=arms: the promise for tau, as a fraction of the chain's peak |tau| (issue 12: 1e-3).
     tracking_kp, tracking_kv : float
         drive=arms, method=native: the servo correcting the tracking simulation (N m/rad, N m s/rad). The
@@ -179,9 +179,9 @@ class Options:
     assembly_tolerance: float = 1e-12
     assembly_max_iterations: int = 20
     rank_tolerance: float = 1e-9
-    angle_accuracy: float = 1e-5
-    rate_accuracy: float = 1e-3
-    torque_accuracy: float = 1e-3
+    abs_theta: float = 1e-5
+    rel_omega: float = 1e-3
+    rel_tau: float = 1e-3
     tracking_kp: float = 50.0
     tracking_kv: float = 1.0
     inverse_residual_tolerance: float = 1e-9
@@ -428,17 +428,17 @@ def _honest_status(t: np.ndarray, omega: np.ndarray, indicator: _Indicator, lag,
     angle_error = indicator.dtheta + lag[0]
     rate_error = indicator.domega + lag[1]
     peak = np.max(np.abs(omega), axis=0)
-    rate_ratio = rate_error / np.maximum(options.rate_accuracy * peak, np.finfo(float).tiny)
-    angle_ratio = angle_error / options.angle_accuracy
+    rate_ratio = rate_error / np.maximum(options.rel_omega * peak, np.finfo(float).tiny)
+    angle_ratio = angle_error / options.abs_theta
     if np.max(rate_ratio) <= 1.0 and np.max(angle_ratio) <= 1.0:
         return "ok", ""
     if np.max(rate_ratio) >= np.max(angle_ratio):
         k, i = np.unravel_index(np.argmax(rate_ratio), rate_ratio.shape)
-        what = (f"rate error {rate_error[k, i]:.3g} rad/s > {options.rate_accuracy:g} x chain {i + 1}'s peak "
+        what = (f"rate error {rate_error[k, i]:.3g} rad/s > {options.rel_omega:g} x chain {i + 1}'s peak "
                 f"|omega| {peak[i]:.4g} rad/s")
     else:
         k, i = np.unravel_index(np.argmax(angle_ratio), angle_ratio.shape)
-        what = f"angle error {angle_error[k, i]:.3g} rad > {options.angle_accuracy:g} rad on chain {i + 1}"
+        what = f"angle error {angle_error[k, i]:.3g} rad > {options.abs_theta:g} rad on chain {i + 1}"
     return "inaccurate", (f"mujoco: predicted {what} at t = {t[k]:.4f} s (soft-constraint violation x "
                           f"1/sigma_min, cond {indicator.cond[k]:.3g}, + soft lag)")
 
@@ -882,9 +882,9 @@ def _tracking_status(t, d_theta, d_omega, d_tau, omega_cmd, tau_cmd, options: Op
     command (the angles it is driven to, and the feed-forward torques of MuJoCo's inverse dynamics)."""
     peak_omega = np.maximum(np.max(np.abs(omega_cmd), axis=0), np.finfo(float).tiny)
     peak_tau = np.maximum(np.max(np.abs(tau_cmd), axis=0), np.finfo(float).tiny)
-    checks = (("angle", np.abs(d_theta) / options.angle_accuracy, np.abs(d_theta), "rad"),
-              ("rate", np.abs(d_omega) / (options.rate_accuracy * peak_omega), np.abs(d_omega), "rad/s"),
-              ("servo torque", np.abs(d_tau) / (options.torque_accuracy * peak_tau), np.abs(d_tau), "N m"))
+    checks = (("angle", np.abs(d_theta) / options.abs_theta, np.abs(d_theta), "rad"),
+              ("rate", np.abs(d_omega) / (options.rel_omega * peak_omega), np.abs(d_omega), "rad/s"),
+              ("servo torque", np.abs(d_tau) / (options.rel_tau * peak_tau), np.abs(d_tau), "N m"))
     name, ratio, value, unit = max(checks, key=lambda c: np.max(c[1]))
     if np.max(ratio) <= 1.0:
         return "ok", ""
@@ -945,11 +945,11 @@ def stated_accuracy(variant) -> Accuracy:
     1 ms samples, models/mujoco/README.md).
     """
     options = Options()
-    accuracy = Accuracy(abs_theta=options.angle_accuracy, rel_omega=options.rate_accuracy, rel_alpha=1e-3)
+    accuracy = Accuracy(abs_theta=options.abs_theta, rel_omega=options.rel_omega, rel_alpha=1e-3)
     # the torque reference is the study's mass model with its rods: without them the model is another
     # mechanism, whose torques are reported (their difference is the rods' share) but not promised
     if variant.get("drive", "platform") == "arms" and variant.get("rods", "true") == "true":
-        accuracy = replace(accuracy, rel_tau=options.torque_accuracy)
+        accuracy = replace(accuracy, rel_tau=options.rel_tau)
     return accuracy
 
 

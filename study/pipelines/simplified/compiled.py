@@ -87,6 +87,7 @@ from numba import njit
 from study.errors import SolverError, VariantError
 from study.pipelines.simplified.model import (DEPENDENT, INDEPENDENT, N_BODIES, N_CONSTRAINTS, N_COORDINATES, PLATFORM,
                              Model, arm_body, forearm_body)
+from study.pipelines.result import variant_label
 from study.pipelines.simplified.rotations import SEQUENCES
 from study.pipelines.simplified.solver import Options, TrajectorySolution, svd_rank
 from study.delta.trajectory import Trajectory
@@ -200,8 +201,8 @@ def check_supported(model: Model, position: str = "newton") -> None:
     got = {"orientation": model.orientation, "flarm": model.flarm, "position": position,
            "jacobian": getattr(model, "jacobian", "exact")}
     if got != SUPPORTED:
-        wanted = " ".join(f"{k}={v}" for k, v in SUPPORTED.items())
-        given = " ".join(f"{k}={v}" for k, v in got.items() if SUPPORTED[k] != v)
+        wanted = variant_label(SUPPORTED)
+        given = variant_label({k: v for k, v in got.items() if SUPPORTED[k] != v})
         raise VariantError(f"solver=block solves only {wanted} (got {given}); solver=lu, lstsq or linsolve "
                            "solve every variant")
 

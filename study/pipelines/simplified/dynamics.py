@@ -15,10 +15,10 @@ Bodies and their mass (``build_mass_model``; body frames and reference points as
   torque (the transverse inertia times omega or alpha is a moment normal to the axis, carried by the
   revolute joint; ``tests/test_simplified_torques.py`` changes it and the torques do not move).
 - forearm ij: a uniform slender rod, mass ``forearm_mass`` at its midpoint (the reference point),
-  transverse inertia m Lf^2 / 12, none about its own axis; ``rods=lumped`` adds half of each of the
+  transverse inertia m Lf^2 / 12, none about its own axis; ``rod_mass=lumped`` adds half of each of the
   chain's two connecting rods, ``rod_mass / 2`` at the points d1 and d2 from b_ij on the forearm axis
   (exact: the two forearms of a chain stay parallel, so a rod only translates, and a translating body is
-  its mass moving with either end); ``rods=ignored`` leaves the rods' mass out (the simplification).
+  its mass moving with either end); ``rod_mass=ignored`` leaves the rods' mass out (the simplification).
   All of a forearm's mass lies on its axis, so its inertia about that axis is zero.
 - platform: ``platform_mass`` at P (the reference point), no rotational inertia.
 - ground: none (its coordinates are pinned by C_f).
@@ -99,8 +99,10 @@ from study.pipelines.simplified import model as mbs
 from study.pipelines.simplified.rotations import SEQUENCES, RotationBatch
 from study.delta.robot import Inertia
 
-#: Variant ``rods``: the connecting rods' mass lumped half to each attachment point, or left out.
-RODS = ("lumped", "ignored")
+#: Variant ``rod_mass``: the connecting rods' mass lumped half to each attachment point, or left out (a
+#: choice of the mass model: this model has no rod bodies in either case; the engines' ``rods`` key is
+#: whether the rods are bodies of the model).
+ROD_MASS = ("lumped", "ignored")
 
 #: Unit roundoff of IEEE double (the roundoff part of the error estimate).
 EPS = float(np.finfo(float).eps)
@@ -162,8 +164,8 @@ def build_mass_model(model: mbs.Model, inertia: Inertia, rods: str = "lumped",
         The arm's inertia about its centre of mass about the axis normal to both the arm and e_t
         (kg m^2); None: equal to the axial one (a slender arm). It does not enter the torques (module doc).
     """
-    if rods not in RODS:
-        raise ParameterError(f"unknown rods treatment {rods!r}; known: {', '.join(RODS)}")
+    if rods not in ROD_MASS:
+        raise ParameterError(f"unknown rod_mass treatment {rods!r}; known: {', '.join(ROD_MASS)}")
     robot = model.robot
     P0 = model.q0[mbs.INDEPENDENT]
     theta0 = inverse_kinematics(robot, P0)
@@ -187,7 +189,7 @@ def build_mass_model(model: mbs.Model, inertia: Inertia, rods: str = "lumped",
             b = A[n].T @ (upper[i, j] - R[n])                 # body frame, on the forearm axis
             e = -b / np.linalg.norm(b)                        # unit, from b towards c
             # point masses on the axis at s (m from the midpoint along e): the rod itself at 0, and
-            # under rods=lumped half of each connecting rod at d1 and d2 from b
+            # under rod_mass=lumped half of each connecting rod at d1 and d2 from b
             points = [(inertia.forearm_mass, 0.0)]
             if rods == "lumped":
                 points += [(0.5 * inertia.rod_mass, d - 0.5 * robot.Lf) for d in (robot.d1, robot.d2)]
@@ -457,6 +459,6 @@ def potential_energy(model: mbs.Model, masses: MassModel, q: np.ndarray) -> np.n
     return masses.gravity * z @ masses.mass
 
 
-__all__ = ["RODS", "MassModel", "build_mass_model", "generalised_forces", "mass_matrix", "arm_rate_rows",
+__all__ = ["ROD_MASS", "MassModel", "build_mass_model", "generalised_forces", "mass_matrix", "arm_rate_rows",
            "velocity_jacobians", "TorqueSolution", "torques", "Multipliers", "multipliers",
            "potential_energy"]

@@ -24,7 +24,7 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "position": POSITIONS,
     "solver": SOLVERS,
     "jacobian": mbs.JACOBIANS,
-    "rods": mbs_dynamics.RODS,
+    "rod_mass": mbs_dynamics.ROD_MASS,
 }
 
 #: Unit roundoff of IEEE double: the relative error of a backward-stable solve is ~ EPS cond (Higham,
@@ -47,7 +47,7 @@ def check_combination(variant: dict) -> None:
     if variant["solver"] == "block":
         other = {k: variant[k] for k, v in BLOCK_SOLVES.items() if variant[k] != v}
         if other:
-            given = " ".join(f"{k}={v}" for k, v in other.items())
+            given = variant_label(other)
             raise VariantError(f"pipeline {NAME!r}: solver=block (the default) solves only the exact model, not "
                                f"{given}; give solver=lu, lstsq or linsolve with it")
 
@@ -101,7 +101,7 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options | 
     under integrate), and under lstsq and linsolve ``linear_residual`` (n,) max |C_qd qdot_d + C_qi v|.
 
     Torques (a robot with a mass model, ``study.pipelines.simplified.dynamics``): ``tau`` (n, 3) N m from the driving
-    multipliers mapped to the arms by virtual power, variant ``rods`` (``lumped``: exact; ``ignored``: the
+    multipliers mapped to the arms by virtual power, variant ``rod_mass`` (``lumped``: exact; ``ignored``: the
     rods' mass lost); extra ``predicted_tau_error`` (n, 3) N m and ``driving_force`` (n, 3) N.
 
     Status (the first that applies, README "Statuses"): ``non-finite`` (linsolve: an exact zero pivot
@@ -110,8 +110,8 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options | 
     ``singular-unguarded`` (linsolve, pivot rank < 63 or cond estimate above ``max_cond`` somewhere,
     solved anyway); ``rank-deficient`` (lstsq, C_qd rank < 63 somewhere, the system consistent);
     ``ill-conditioned`` (the predicted error times ``estimate_safety`` exceeds one of ``options``'
-    accuracy_theta, _omega, _alpha, 1e-9 rad, 1e-8 rad/s, 1e-7 rad/s^2, or the predicted torque error
-    exceeds accuracy_tau = 1e-6 of the chain's peak |tau|: near the workspace boundary or
+    abs_theta, _omega, _alpha, 1e-9 rad, 1e-8 rad/s, 1e-7 rad/s^2, or the predicted torque error
+    exceeds rel_tau = 1e-6 of the chain's peak |tau|: near the workspace boundary or
     a singular geometry, where C_qd amplifies the Newton correction left over and roundoff); ``drift``
     (position=integrate: the constraint violation the explicit integration leaves exceeds tol_residual
     or its predicted effect exceeds the accuracy; drift and predicted arm-rate error in the message);
@@ -244,7 +244,7 @@ def _torques(robot: Robot, model: mbs.Model, variant: dict, solution) -> mbs_dyn
     solver that does not is served by a fresh LU per sample)."""
     if robot.inertia is None:
         return None
-    masses = mbs_dynamics.build_mass_model(model, robot.inertia, variant["rods"])
+    masses = mbs_dynamics.build_mass_model(model, robot.inertia, variant["rod_mass"])
     return mbs_dynamics.torques(model, masses, solution.q, solution.qdot, solution.qddot,
                                 X=getattr(solution, "velocity_jacobian", None), cond=solution.cond,
                                 qdot_error=solution.qdot_error, qddot_error=solution.qddot_error)
@@ -253,10 +253,10 @@ def _torques(robot: Robot, model: mbs.Model, variant: dict, solution) -> mbs_dyn
 def _torque_status(predicted: np.ndarray, tau: np.ndarray, t: np.ndarray, cond: np.ndarray,
                    options: Options) -> tuple[str, str]:
     """``("ok", "")``, or ``("ill-conditioned", message)`` where estimate_safety times the predicted torque
-    error ``predicted`` (n, 3) exceeds ``accuracy_tau`` times the chain's peak |tau| on the path (a NaN
+    error ``predicted`` (n, 3) exceeds ``rel_tau`` times the chain's peak |tau| on the path (a NaN
     estimate or torque fails: nothing is promised where nothing is known)."""
     peak = np.max(np.abs(tau), axis=0)
-    bad = ~(options.estimate_safety * predicted <= options.accuracy_tau * peak)
+    bad = ~(options.estimate_safety * predicted <= options.rel_tau * peak)
     if not bad.any():
         return "ok", ""
     k, i = (int(x) for x in np.argwhere(bad)[0])
@@ -264,15 +264,15 @@ def _torque_status(predicted: np.ndarray, tau: np.ndarray, t: np.ndarray, cond: 
         worst = float(np.nanmax(predicted / np.where(peak > 0, peak, np.nan)))
     return "ill-conditioned", (
         f"predicted tau error up to {worst:.2g} of the chain's peak (first at t = {t[k]:.4f} s, chain {i + 1}, "
-        f"cond {cond[k]:.3g}): the stated accuracy {options.accuracy_tau:g} of peak is not met")
+        f"cond {cond[k]:.3g}): the stated accuracy {options.rel_tau:g} of peak is not met")
 
 
 def _accuracy_status(predicted: dict, t: np.ndarray, cond: np.ndarray, options: Options) -> tuple[str, str]:
     """``("ok", "")``, or ``("ill-conditioned", message)`` when a predicted error (n, 3) times
     ``options.estimate_safety`` exceeds the stated accuracy somewhere; the message names the first
     quantity and sample that fail."""
-    limits = {"theta": (options.accuracy_theta, "rad"), "omega": (options.accuracy_omega, "rad/s"),
-              "alpha": (options.accuracy_alpha, "rad/s^2")}
+    limits = {"theta": (options.abs_theta, "rad"), "omega": (options.abs_omega, "rad/s"),
+              "alpha": (options.abs_alpha, "rad/s^2")}
     for name, (limit, unit) in limits.items():
         # NaN (a non-finite estimate) counts as failing: nothing is promised where nothing is known
         bad = ~(options.estimate_safety * predicted[name] <= limit)
@@ -327,13 +327,13 @@ def is_exact(variant: dict) -> bool:
 
 
 def _accuracy(variant: dict) -> Accuracy | None:
-    # issues 3 and 11, what its status checks (Options.accuracy_*): the Newton tolerance 1e-11 gives ~5e-11
-    # issue 12: the torques within accuracy_tau of each chain's peak with the rods lumped (exact for this
-    # mass model); rods=ignored is the simplification the study measures, it states no torque accuracy
+    # issues 3 and 11, what its status checks (Options.abs_* and rel_tau): the Newton tolerance 1e-11 gives ~5e-11
+    # issue 12: the torques within rel_tau of each chain's peak with the rods lumped (exact for this
+    # mass model); rod_mass=ignored is the simplification the study measures, it states no torque accuracy
     o = Options()
-    rel_tau = o.accuracy_tau if variant["rods"] == "lumped" else None
-    return Accuracy(abs_theta=o.accuracy_theta, abs_omega=o.accuracy_omega,
-                    abs_alpha=o.accuracy_alpha, rel_tau=rel_tau) if is_exact(variant) else None
+    rel_tau = o.rel_tau if variant["rod_mass"] == "lumped" else None
+    return Accuracy(abs_theta=o.abs_theta, abs_omega=o.abs_omega,
+                    abs_alpha=o.abs_alpha, rel_tau=rel_tau) if is_exact(variant) else None
 
 
 def _tolerances(variant: dict):
@@ -342,12 +342,12 @@ def _tolerances(variant: dict):
     # purpose, deterministically: relative 1e-6 (SVD least squares on a rank-deficient system is stable to
     # that, not to machine precision).
     # Torques (exact variants): 1e-7 N m and 1e-7 relative, a decade below the stated 1e-6 of peak (the
-    # measured error is ~3e-11 of peak); under rods=ignored the torque error is the rods' share (a few
+    # measured error is ~3e-11 of peak); under rod_mass=ignored the torque error is the rods' share (a few
     # % of peak, deterministic), compared relatively like the diagnostic variants.
     if not is_exact(variant):
         return relative(1e-6, 1e-10)
     out = absolute(theta=1e-10, omega=1e-9, alpha=1e-8, tau=1e-7, residual=1e-10)
-    if variant["rods"] == "ignored":
+    if variant["rod_mass"] == "ignored":
         out.update({m: Tolerance(1e-9, 1e-6) for m in QUANTITY_METRICS["tau"]})
     return out
 

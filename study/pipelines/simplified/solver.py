@@ -102,7 +102,7 @@ class Options:
     inconsistent_tol : float
         Under lstsq, a converged position residual or linear residual above this marks the sample
         inconsistent.
-    accuracy_theta, accuracy_omega, accuracy_alpha : float
+    abs_theta, abs_omega, abs_alpha : float
         The accuracy an ``ok`` status promises for the arm angles (rad), rates (rad/s) and accelerations
         (rad/s^2) of the default variant (issues 3 and 11: 1e-9, 1e-8, 1e-7). The pipeline's status is
         ``ill-conditioned`` where the predicted error times ``estimate_safety`` exceeds one of them.
@@ -111,7 +111,7 @@ class Options:
         the error measured against the closed form to within 3 % on every path tried, near the boundary
         (1e-2 to 1e-8 m) and far from it; on the report's paths the predicted errors stay 5-12 x inside
         accuracy / 2 (``docs/simplified-model-notes.md``).
-    accuracy_tau : float
+    rel_tau : float
         The torque accuracy an ``ok`` status promises, as a fraction of each chain's peak |tau| on the
         path (issue 12: 1e-6; ``study.pipelines.simplified.dynamics``); ``ill-conditioned`` where estimate_safety times the
         predicted torque error exceeds it.
@@ -127,11 +127,11 @@ class Options:
     rank_rtol: float = 1e-12
     init_tolerance: float = 1e-9
     inconsistent_tol: float = 1e-9
-    accuracy_theta: float = 1e-9
-    accuracy_omega: float = 1e-8
-    accuracy_alpha: float = 1e-7
+    abs_theta: float = 1e-9
+    abs_omega: float = 1e-8
+    abs_alpha: float = 1e-7
     estimate_safety: float = 2.0
-    accuracy_tau: float = 1e-6
+    rel_tau: float = 1e-6
 
     def to_dict(self) -> dict:
         return asdict(self)

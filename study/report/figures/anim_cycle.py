@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.animation import FuncAnimation, PillowWriter
 
-from study.report.figures._common import plt
+from study.report.figures.common import plt
 from study.io import atomic_path
 from study.delta.robot import Robot
 from study.paths import ResultsDir

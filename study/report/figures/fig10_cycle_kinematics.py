@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from study.report.figures._common import colour, fmt, plt, save
+from study.report.figures.common import colour, fmt, plt, save
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE, pipeline_names
 

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.colors import LogNorm
 
-from study.report.figures._common import fmt, plt, save
+from study.report.figures.common import fmt, plt, save
 from study.paths import ResultsDir
 from study.report.figures.fig9_workspace import _mark_chains, _panel, grid, mapped_robots
 

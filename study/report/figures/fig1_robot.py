@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from study.report.figures._common import plt, save
+from study.report.figures.common import plt, save
 from study.paths import ResultsDir
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from study.report.figures._common import chain_angles_deg, colour, fmt, plt, save
+from study.report.figures.common import chain_angles_deg, colour, fmt, plt, save
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from study.report.figures._common import fmt, plt, save
+from study.report.figures.common import fmt, plt, save
+from study.experiments.cases import variant_column
 from study.paths import ResultsDir
 from study.pipelines import get_spec
 
@@ -25,7 +26,7 @@ def make(results: Path, out: Path) -> dict:
     defaults = get_spec("simplified").defaults()
     same = np.ones(len(extras), dtype=bool)
     for key in set(defaults) - {"orientation", "solver"}:
-        same &= (extras[f"v_{key}"] == defaults[key]).to_numpy()
+        same &= (extras[variant_column(key)] == defaults[key]).to_numpy()
     labels = list(dict.fromkeys(extras[same].label))
     fig, axes = plt.subplots(1, len(labels), figsize=(4.2 * len(labels), 3.5), squeeze=False)
     peaks = {}

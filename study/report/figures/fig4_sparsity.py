@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from study.report.figures._common import plt, save
+from study.report.figures.common import plt, save
 from study.paths import ResultsDir
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from study.experiments.cases import N_CHAINS
-from study.report.figures._common import chain_angles_deg, fmt, plt, save
+from study.report.figures.common import chain_angles_deg, fmt, plt, save
 from study.io import read_metrics
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE

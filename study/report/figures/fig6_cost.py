@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from study.report.figures._common import plt, save
+from study.report.figures.common import plt, save
 from study.paths import ResultsDir
 
 

@@ -10,7 +10,7 @@ import pandas as pd
 
 import matplotlib.ticker
 
-from study.report.figures._common import plt, save
+from study.report.figures.common import plt, save
 from study.paths import ResultsDir
 
 SLOPE_FLOOR = 1e-10  # rad, rad/s: errors below this are Newton tolerance or roundoff, not discretisation

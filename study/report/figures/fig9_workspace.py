@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.colors import LogNorm
 
-from study.report.figures._common import fmt, plt, save
+from study.report.figures.common import fmt, plt, save
 from study.paths import ResultsDir
 from study.delta.library import robot_names
 
