@@ -11,7 +11,8 @@ from study.cli import main
 from study.io import read_metrics, write_csv
 
 from study.experiments.paper_path import write_paper_data
-from study.report.writer import _fmt, write_report
+from study.report.figures.common import fmt as _fmt
+from study.report.writer import write_report
 from study.experiments.cases import PipelineChoice, build_cases, line_paths
 from study.experiments.sweep import sweep
 

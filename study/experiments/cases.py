@@ -14,6 +14,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 from study.errors import StudyError, VariantError
+from study.io import VARIANT_PREFIX
 from study.delta.robot import Robot
 from study.pipelines import get_spec, parse_variant_args
 from study.pipelines.result import variant_label
@@ -24,7 +25,6 @@ from study.io import read_bounded_bytes
 CASE_KEY = ("robot", "pipeline", "variant", "path", "payload")
 #: The path's parameters as separate columns (NaN or empty where a kind of path has no such parameter).
 PATH_COLUMNS = ("path_kind", "law", "plan", "elevation", "speed", "distance", "duration", "dt", "start")
-VARIANT_PREFIX = "v_"
 #: Chains per case: every per-chain table has this many rows per case.
 N_CHAINS = 3
 
@@ -45,6 +45,18 @@ def parse_variants(items: list[str] | None, where: str = "--variant") -> dict[st
     twice = sorted({k for k in keys if keys.count(k) > 1})
     if twice:
         raise VariantError(f"variant key {twice[0]!r} is given twice in {where}")
+    return out
+
+
+def row_variant(row, columns, suffix: str = "") -> dict[str, str]:
+    """The variant a table row's ``v_<key>{suffix}`` columns among ``columns`` give (empty values: keys the
+    row's pipeline does not have)."""
+    out = {}
+    for c in columns:
+        if c.startswith(VARIANT_PREFIX) and c.endswith(suffix):
+            value = row[c]
+            if isinstance(value, str) and value != "":
+                out[c[len(VARIANT_PREFIX):len(c) - len(suffix)]] = value
     return out
 
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from study.experiments.cases import CASE_KEY, N_CHAINS, variant_columns
+from study.experiments.cases import CASE_KEY, N_CHAINS, row_variant, variant_columns
 from study.errors import ParameterError
 from study.pipelines import get_spec
 from study.pipelines.spec import CHAOTIC, QUANTITY_METRICS, Tolerance, compared_metrics
@@ -146,13 +146,9 @@ def read_table(path, what: str) -> pd.DataFrame:
     return table
 
 
-def _variant(row: pd.Series, v_cols: list[str], suffix: str = "") -> dict[str, str]:
-    return {c[len("v_"):len(c) - len(suffix)]: row[c] for c in v_cols if isinstance(row[c], str) and row[c] != ""}
-
-
 def tolerances_of(row: pd.Series, v_cols: list[str], suffix: str = "") -> dict[str, Tolerance]:
     spec = get_spec(row["pipeline"])
-    return dict(spec.tolerances(spec.resolve(_variant(row, v_cols, suffix))))
+    return dict(spec.tolerances(spec.resolve(row_variant(row, v_cols, suffix))))
 
 
 def _decades(a: float, b: float, floor: float) -> float:

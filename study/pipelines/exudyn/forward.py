@@ -1,9 +1,9 @@
 """``exudyn:mode=forward``: the typical model with its rods, the arms driven by torques, the platform free.
 
-The model is ``pipeline.build_model(..., prescribe=False)``: the same bodies and joints as the inverse runs
+The model is ``model.build_model(..., prescribe=False)``: the same bodies and joints as the inverse runs
 (arms on revolute joints to the ground, forearms on spherical joints, the rods on revolute joints, the
 platform free), assembled at the path's first sample with the consistent velocities of
-``pipeline.initial_states`` (closed form: the path's start and initial rates). Each arm carries a load
+``model.initial_states`` (closed form: the path's start and initial rates). Each arm carries a load
 ``CreateTorque`` tau_i(t) e_t (global; positive increasing theta_i, as the arm's angular velocity is
 omega_i e_t): ``ForwardSettings.torque`` (a torque file's table) or by default the reference torques
 along the path's law (``study.delta.forward.PathTorque``), evaluated
@@ -119,7 +119,7 @@ def _simulate(robot: Robot, trajectory: Trajectory, rods: bool, options, step: f
     """One torque-driven run, steps at most ``step`` (s), ending on every sample and break (``_segments``;
     ``halve``: the coarse run of the estimate). Each segment is one ``SolveSystem`` from the state the
     previous one ended in (Exudyn recomputes consistent initial accelerations at its start)."""
-    from study.pipelines.exudyn import pipeline as ep
+    from study.pipelines.exudyn import model as ep
 
     n = trajectory.n
     t = trajectory.t
@@ -207,7 +207,7 @@ def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options, se
                 accuracy) -> PipelineResult:
     """``mode=forward``: see the module docstring. ``options`` the pipeline's ``Options`` (model, Newton),
     ``accuracy`` the promise of ``ok``."""
-    from study.pipelines.exudyn.pipeline import _quiet
+    from study.pipelines.exudyn.model import quiet as _quiet
 
     require_inertia(robot)
     rods = variant.get("rods", "true") == "true"

@@ -386,11 +386,11 @@ def _tracking_status(t, d_theta, d_omega, d_alpha, d_tau, omega_cmd, alpha_cmd, 
     peak_omega = np.maximum(np.max(np.abs(omega_cmd), axis=0), np.finfo(float).tiny)
     peak_alpha = np.maximum(np.max(np.abs(alpha_cmd), axis=0), np.finfo(float).tiny)
     peak_tau = np.maximum(np.max(np.abs(tau_cmd), axis=0), np.finfo(float).tiny)
-    checks = (("angle", np.abs(d_theta) / options.angle_accuracy, np.abs(d_theta), "rad"),
-              ("rate", np.abs(d_omega) / (options.rate_accuracy * peak_omega), np.abs(d_omega), "rad/s"),
-              ("acceleration", np.abs(d_alpha) / (options.acceleration_accuracy * peak_alpha), np.abs(d_alpha),
+    checks = (("angle", np.abs(d_theta) / options.abs_theta, np.abs(d_theta), "rad"),
+              ("rate", np.abs(d_omega) / (options.rel_omega * peak_omega), np.abs(d_omega), "rad/s"),
+              ("acceleration", np.abs(d_alpha) / (options.rel_alpha * peak_alpha), np.abs(d_alpha),
                "rad/s^2"),
-              ("servo torque", np.abs(d_tau) / (options.torque_accuracy * peak_tau), np.abs(d_tau), "N m"))
+              ("servo torque", np.abs(d_tau) / (options.rel_tau * peak_tau), np.abs(d_tau), "N m"))
     name, ratio, value, unit = max(checks, key=lambda c: np.max(c[1]))
     if np.max(ratio) <= 1.0:
         return "ok", ""

@@ -60,11 +60,11 @@ class Options:
     rank_tolerance : float
         Singular values of the dependent Jacobian below rank_tolerance * s_max count as zero (rank, and
         the least-squares cut-off; also in the accuracy indicator).
-    angle_accuracy : float
+    abs_theta : float
         The promise of ``status == "ok"`` for theta (rad): the issue's acceptance threshold 1e-5 rad.
-    rate_accuracy : float
+    rel_omega : float
         The promise for omega, as a fraction of the chain's peak |omega| (1e-3).
-    acceleration_accuracy : float
+    rel_alpha : float
         The promise for alpha, as a fraction of the chain's peak |alpha| (1e-3), checked by the
         indicator's acceleration system (``rig._Indicator``) and, with the arms driven, against the command.
     platform_accuracy : float
@@ -75,7 +75,7 @@ class Options:
         Longest platform step (m) of the continuation from home to the path's start (``rig.approach``).
     approach_angle_step : float
         drive=arms: largest arm-angle step (rad) of the continuation from home to the start's angles.
-    torque_accuracy : float
+    rel_tau : float
         drive=arms: the promise for tau, as a fraction of the chain's peak |tau| (issue 12: 1e-3).
     tracking_kp, tracking_kv : float
         drive=arms, method=native: the servo correcting the tracking simulation (N m/rad, N m s/rad). The
@@ -95,13 +95,13 @@ class Options:
     assembly_tolerance: float = 1e-12
     assembly_max_iterations: int = 20
     rank_tolerance: float = 1e-9
-    angle_accuracy: float = 1e-5
-    rate_accuracy: float = 1e-3
-    acceleration_accuracy: float = 1e-3
+    abs_theta: float = 1e-5
+    rel_omega: float = 1e-3
+    rel_alpha: float = 1e-3
     platform_accuracy: float = 1e-9
     approach_step: float = 0.02
     approach_angle_step: float = 0.05
-    torque_accuracy: float = 1e-3
+    rel_tau: float = 1e-3
     tracking_kp: float = 50.0
     tracking_kv: float = 1.0
     inverse_residual_tolerance: float = 1e-9

@@ -151,11 +151,11 @@ def stated_accuracy(variant) -> Accuracy:
     options = Options()
     if variant.get("mode") == "forward":
         return FORWARD_ACCURACY
-    accuracy = Accuracy(abs_theta=options.angle_accuracy, rel_omega=options.rate_accuracy, rel_alpha=1e-3)
+    accuracy = Accuracy(abs_theta=options.abs_theta, rel_omega=options.rel_omega, rel_alpha=options.rel_alpha)
     # the torque reference is the study's mass model with its rods: without them the model is another
     # mechanism, whose torques are reported (their difference is the rods' share) but not promised
     if variant.get("drive", "platform") == "arms" and variant.get("rods", "true") == "true":
-        accuracy = replace(accuracy, rel_tau=options.torque_accuracy)
+        accuracy = replace(accuracy, rel_tau=options.rel_tau)
     return accuracy
 
 

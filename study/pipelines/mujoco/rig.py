@@ -52,8 +52,8 @@ Read-out: theta_i = qpos of hinge ``arm{i}`` (its axis is +e_t, so the angle is 
 ``residual`` = the largest anchor distance |p1 - p2| over all connects (m), from ``efc_pos``. Any MuJoCo
 warning (``data.warning``) or NaN is a SolverError; a model MuJoCo refuses is a one-line SolverError.
 
-Honest status: ``status == "ok"`` promises |d theta| < ``Options.angle_accuracy``, |d omega| <
-``Options.rate_accuracy`` x the chain's peak |omega| and |d alpha| < ``Options.acceleration_accuracy`` x
+Honest status: ``status == "ok"`` promises |d theta| < ``Options.abs_theta``, |d omega| <
+``Options.rel_omega`` x the chain's peak |omega| and |d alpha| < ``Options.rel_alpha`` x
 the chain's peak |alpha| against the exact kinematics of the path, with every arm on the path's branch.
 At each sample the pipeline computes, from MuJoCo's own data, what its state implies:
 
@@ -427,11 +427,11 @@ def _honest_status(t: np.ndarray, omega: np.ndarray, alpha: np.ndarray, indicato
     tiny = np.finfo(float).tiny
     checks = []
     for name, error, scale, unit, what in (
-            ("angle", indicator.dtheta + lag[0], options.angle_accuracy, "rad", f"{options.angle_accuracy:g} rad"),
-            ("rate", indicator.domega + lag[1], options.rate_accuracy * np.max(np.abs(omega), axis=0), "rad/s",
-             f"{options.rate_accuracy:g} x the chain's peak |omega|"),
-            ("acceleration", indicator.dalpha + lag[2], options.acceleration_accuracy * np.max(np.abs(alpha), axis=0),
-             "rad/s^2", f"{options.acceleration_accuracy:g} x the chain's peak |alpha|")):
+            ("angle", indicator.dtheta + lag[0], options.abs_theta, "rad", f"{options.abs_theta:g} rad"),
+            ("rate", indicator.domega + lag[1], options.rel_omega * np.max(np.abs(omega), axis=0), "rad/s",
+             f"{options.rel_omega:g} x the chain's peak |omega|"),
+            ("acceleration", indicator.dalpha + lag[2], options.rel_alpha * np.max(np.abs(alpha), axis=0),
+             "rad/s^2", f"{options.rel_alpha:g} x the chain's peak |alpha|")):
         ratio = error / np.maximum(scale, tiny)
         # NaN (an indicator that could not be solved) counts as beyond the promise
         ratio = np.where(np.isfinite(ratio), ratio, np.inf)
