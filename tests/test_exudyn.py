@@ -66,7 +66,7 @@ def test_paper_path_check_values(robot, paper_path):
     assert np.max(np.abs(result.theta - theta)) < THETA_TOL
     assert np.max(np.abs(result.omega - omega)) < OMEGA_TOL
     assert result.status == "ok" and result.setup_seconds > 0 and result.solve_seconds > 0
-    assert result.options == Options().__dict__
+    assert result.options == dataclasses.asdict(Options())
     assert result.extra["omega_integrator"].shape == (paper_path.n, 3)
 
 
