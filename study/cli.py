@@ -172,7 +172,62 @@ def build_parser() -> argparse.ArgumentParser:
     baseline.add_argument("--reason", required=True, help="why the baseline changes (kept in its manifest)")
     baseline.add_argument("--jobs", type=int, default=1)
     baseline.add_argument("--robot", default=None)
+    # closed-loop control (study.experiments.control): --law is the control law here, the path's motion
+    # law is --motion-law
+    control = sub.add_parser("control", help="closed loop: a controller on one model driving the exact plant",
+                             conflict_handler="resolve")
+    _add_path_args(control)
+    control.add_argument("--law", default="computed-torque", help="control law: computed-torque or feedforward")
+    control.add_argument("--motion-law", default=None, help="motion law of the path (the --law of other commands)")
+    control.add_argument("--plant", default="reference", help="plant: reference (the exact forward dynamics)")
+    control.add_argument("--model", default="reference", metavar="NAME[:KEY=VALUE]",
+                         help="controller model: reference, simplified[:rods=...], lumped-mass[:split=...], gravity, none")
+    control.add_argument("--bandwidth", type=float, default=20.0, help="natural frequency of the error dynamics (Hz)")
+    control.add_argument("--damping", type=float, default=1.0, help="damping ratio of the error dynamics")
+    control.add_argument("--rate", type=float, default=1000.0, help="controller sampling rate (Hz)")
+    control.add_argument("--torque-limit", type=float, default=None, help="clip |tau| per arm (N m)")
+    control.add_argument("--model-error", action="append", default=[], metavar="KEY=+20%",
+                         help="a mass of [inertia] changed in the controller's robot only")
+    control.add_argument("--out", default=None, help="output CSV (a provenance file FILE.json beside)")
     return parser
+
+
+def cmd_control(args) -> int:
+    from argparse import Namespace
+
+    from study.experiments import control
+    from study.delta.library import load as load_robot
+    from study.io import atomic_paths, check_output, dump_csv, dump_json
+    from study.provenance import provenance
+
+    options = control.ControlOptions(rate=args.rate, bandwidth=args.bandwidth, damping=args.damping,
+                                     torque_limit=args.torque_limit)
+    model_error = control.parse_model_error(args.model_error)
+    control.parse_model(args.model)
+    if args.law not in control.LAWS or args.plant not in control.PLANTS:
+        bad = ("--law", args.law, control.LAWS) if args.law not in control.LAWS else ("--plant", args.plant, control.PLANTS)
+        raise StudyError(f"{bad[0]} {bad[1]!r} unknown; known: {', '.join(bad[2])}")
+    targets = []
+    if args.out is not None:
+        if not args.out.endswith(".csv"):
+            raise StudyError(f"--out must name a .csv file, got {args.out!r}")
+        targets = [args.out, args.out[:-4] + ".json"]
+        for target in targets:
+            check_output(target)
+    robot = load_robot(args.robot)  # the payload goes to the plant only
+    spec = _path_spec(Namespace(**{**vars(args), "law": args.motion_law}))
+    result = control.simulate(robot, spec.trajectory(robot), args.model, args.law, options, model_error,
+                              args.payload, args.plant)
+    print(control.format_summary(result))
+    if targets:
+        with atomic_paths(*targets) as (csv_tmp, json_tmp):
+            dump_csv(result.to_frame(), csv_tmp)
+            dump_json({"plant": result.plant, "model": result.model, "law": result.law, "status": result.status,
+                       "message": result.message, "summary": result.summary(), "options": result.options,
+                       "robot": robot.to_dict(), "provenance": provenance()}, json_tmp)
+    if result.status != "ok":
+        print(f"warning: control: {result.status}: {result.message}", file=sys.stderr)
+    return 0
 
 
 def _trajectory(args, robot):
@@ -480,7 +535,8 @@ def cmd_report(args) -> int:
 COMMANDS = {"run": cmd_run, "describe": cmd_describe, "pipelines": cmd_pipelines, "robots": cmd_robots,
             "maps": cmd_maps, "bench": cmd_bench,
             "table": cmd_table, "sweep": cmd_sweep, "paper": cmd_paper, "convergence": cmd_convergence,
-            "report": cmd_report, "html": cmd_html, "stale": cmd_stale, "regress": cmd_regress, "baseline": cmd_baseline}
+            "report": cmd_report, "html": cmd_html, "stale": cmd_stale, "regress": cmd_regress, "baseline": cmd_baseline,
+            "control": cmd_control}
 
 
 EXIT_INTERNAL = 3  # a bug of ours, not the user's input
