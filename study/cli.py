@@ -189,7 +189,38 @@ def build_parser() -> argparse.ArgumentParser:
     control.add_argument("--model-error", action="append", default=[], metavar="KEY=+20%",
                          help="a mass of [inertia] changed in the controller's robot only")
     control.add_argument("--out", default=None, help="output CSV (a provenance file FILE.json beside)")
+
+    # motor sizing (study.experiments.sizing)
+    size = sub.add_parser("size", help="motor sizing: each torque model's demands per chain, the fastest cycle")
+    _add_path_args(size)
+    size.add_argument("--no-fastest", action="store_true", help="skip the fastest-cycle search ([motors])")
+    size.add_argument("--out", default=None, help="output CSV of the demands per model and chain")
     return parser
+
+
+def cmd_size(args) -> int:
+    from study.experiments import sizing
+    from study.io import check_output, write_csv
+
+    if args.out is not None:
+        if not args.out.endswith(".csv"):
+            raise StudyError(f"--out must name a .csv file, got {args.out!r}")
+        check_output(args.out)
+    robot = _robot(args)
+    spec = _path_spec(args)
+    frame = sizing.demands(robot, spec.trajectory(robot))
+    cycles = None
+    if robot.motors is not None and not args.no_fastest:
+        cycles = sizing.fastest_cycles(robot, spec)  # a cycle the motors cannot hold: one line, no file
+    print(sizing.format_demands(frame))
+    if cycles is not None:
+        print(f"fastest cycle the motors allow (peak {robot.motors.peak_torque:g} N m, RMS "
+              f"{robot.motors.rms_torque:g} N m, {robot.motors.top_speed:g} rad/s):")
+        for row in cycles.itertuples():
+            print(f"  {row.model:30s} {row.fastest_cycle:9.4f} s  {100 * row.fastest_cycle_error:+6.2f} %")
+    if args.out is not None:
+        write_csv(frame, args.out)
+    return 0
 
 
 def cmd_control(args) -> int:
@@ -536,7 +567,7 @@ COMMANDS = {"run": cmd_run, "describe": cmd_describe, "pipelines": cmd_pipelines
             "maps": cmd_maps, "bench": cmd_bench,
             "table": cmd_table, "sweep": cmd_sweep, "paper": cmd_paper, "convergence": cmd_convergence,
             "report": cmd_report, "html": cmd_html, "stale": cmd_stale, "regress": cmd_regress, "baseline": cmd_baseline,
-            "control": cmd_control}
+            "control": cmd_control, "size": cmd_size}
 
 
 EXIT_INTERNAL = 3  # a bug of ours, not the user's input

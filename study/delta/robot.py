@@ -89,6 +89,46 @@ class Inertia:
         check_inertia(self)
 
 
+#: Keys of the optional ``[motors]`` section (the actuators as seen at the arm, gear included), with the
+#: units each accepts (scale to SI).
+MOTOR_UNITS: dict[str, dict[str, float]] = {
+    "peak_torque": {"N m": 1.0},
+    "rms_torque": {"N m": 1.0},
+    "top_speed": {"rad/s": 1.0, "rpm": 2.0 * math.pi / 60.0, "deg/s": math.pi / 180.0},
+}
+
+
+@dataclass(frozen=True)
+class Motors:
+    """The actuators of the arms, at the arm (gearbox included), SI units.
+
+    Attributes
+    ----------
+    peak_torque : float
+        Largest |tau| the drive delivers for a short time (N m).
+    rms_torque : float
+        Rated continuous torque: the largest RMS torque over a repeated cycle (N m), the thermal limit.
+    top_speed : float
+        Largest |omega| of the arm (rad/s).
+    source : str
+    """
+
+    peak_torque: float
+    rms_torque: float
+    top_speed: float
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        for key in MOTOR_UNITS:
+            value = getattr(self, key)
+            if not _is_number(value) or not math.isfinite(value) or value <= 0.0:
+                raise ParameterError(f"motor parameter {key} must be a positive finite number in "
+                                     f"{next(iter(MOTOR_UNITS[key]))}, got {value!r}")
+        if self.rms_torque > self.peak_torque:
+            raise ParameterError(f"motor rms_torque {self.rms_torque:g} N m exceeds peak_torque "
+                                 f"{self.peak_torque:g} N m")
+
+
 @dataclass(frozen=True)
 class Robot:
     """Geometry of a symmetric Delta robot with paired forearms, SI units.
@@ -105,6 +145,8 @@ class Robot:
         Where the numbers come from.
     inertia : Inertia or None
         The mass model (section ``[inertia]`` of the robot file); None for a kinematics-only robot.
+    motors : Motors or None
+        The arms' actuators (optional section ``[motors]``); None when the file names none.
     """
 
     name: str
@@ -118,6 +160,7 @@ class Robot:
     alpha: tuple[float, float, float]
     source: str = ""
     inertia: Inertia | None = None
+    motors: Motors | None = None
 
     def __post_init__(self) -> None:
         check_robot(self)
@@ -181,6 +224,8 @@ class Robot:
         """Plain dict for manifests (SI units, alpha in rad)."""
         d = asdict(self)  # the nested Inertia becomes a plain dict (or stays None)
         d["alpha"] = list(self.alpha)
+        if d["motors"] is None:  # a robot without motors keeps the dict (and the case keys) it had before
+            del d["motors"]
         return d
 
     @classmethod
@@ -188,8 +233,10 @@ class Robot:
         """The robot a manifest recorded (``to_dict``'s inverse), validated again."""
         d = dict(d)
         inertia = d.pop("inertia", None)
+        motors = d.pop("motors", None)
         return cls(**{**d, "alpha": tuple(d["alpha"]),
-                      "inertia": Inertia(**inertia) if inertia is not None else None})
+                      "inertia": Inertia(**inertia) if inertia is not None else None,
+                      "motors": Motors(**motors) if motors is not None else None})
 
 
 def check_inertia(inertia: Inertia) -> None:
@@ -318,6 +365,24 @@ def _load_inertia(doc: dict, path: Path) -> Inertia | None:
     return Inertia(source=str(table.get("source", path)), **values)
 
 
+def _load_motors(doc: dict, path: Path) -> Motors | None:
+    """The optional ``[motors]`` section as Motors (None when the file has none); every key a table
+    {value, unit} (a missing unit is an error naming the key, as for ``[inertia]``)."""
+    if "motors" not in doc:
+        return None
+    table = doc["motors"]
+    if not isinstance(table, dict):
+        raise ParameterError(f"{path}: [motors] must be a table, got {_short(table)}")
+    values = {key: _quantity(table, key, units, path) for key, units in MOTOR_UNITS.items()}
+    for key, value in values.items():
+        if isinstance(value, tuple):
+            raise ParameterError(f"{path}: motors.{key} must be one number, got a list")
+    try:
+        return Motors(source=str(table.get("source", path)), **values)
+    except ParameterError as exc:
+        raise ParameterError(f"{path}: {exc}") from None
+
+
 def load_robot(path: str | Path | None = None) -> Robot:
     """Read and validate a robot parameter file (TOML, see ``models/d3s800.toml``).
 
@@ -350,8 +415,9 @@ def load_robot(path: str | Path | None = None) -> Robot:
         if not isinstance(doc["robot"].get(key, ""), str):
             raise ParameterError(f"{path}: robot.{key} must be a string, got {_short(doc['robot'][key])}")
     inertia = _load_inertia(doc, path)  # its errors name the file already
+    motors = _load_motors(doc, path)
     try:
         return Robot(name=doc["robot"].get("name", path.stem), alpha=alpha,
-                     source=doc["robot"].get("source", str(path)), inertia=inertia, **lengths)
+                     source=doc["robot"].get("source", str(path)), inertia=inertia, motors=motors, **lengths)
     except ParameterError as exc:  # the geometry check names the value; add the file it came from
         raise ParameterError(f"{path}: {exc}") from None
