@@ -179,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_path_args(control)
     control.add_argument("--law", default="computed-torque", help="control law: computed-torque or feedforward")
     control.add_argument("--motion-law", default=None, help="motion law of the path (the --law of other commands)")
-    control.add_argument("--plant", default="reference", help="plant: reference (the exact forward dynamics)")
+    control.add_argument("--plant", default="reference", help="plant: reference (exact forward dynamics) or pinocchio")
     control.add_argument("--model", default="reference", metavar="NAME[:KEY=VALUE]",
                          help="controller model: reference, simplified[:rods=...], lumped-mass[:split=...], gravity, none")
     control.add_argument("--bandwidth", type=float, default=20.0, help="natural frequency of the error dynamics (Hz)")

@@ -171,3 +171,29 @@ def test_bad_input_is_one_line_and_no_file(tmp_path, capsys, flags):
     assert code == 2
     assert err.startswith("error: ") and "\n" not in err
     assert not out.exists() and not (tmp_path / "loop.json").exists()
+
+
+def test_pinocchio_plant_agrees_with_the_reference_plant(robot):
+    # Two formulations of the same mass model as plants (minimal coordinates in closed form; Pinocchio's
+    # tree closed by six ball joints): the same controller must track alike. Each plant promises its arm
+    # angles to 1e-9 rad or better against tracking errors of ~1e-4 rad here, so the two tracking errors
+    # agree to 1e-4 relative at least (measured 1.7e-11 on the 0.5 s cycle)
+    line = PathSpec(kind="line", law="cycloidal", distance=0.1, duration=0.1).trajectory(robot)
+    runs = [control.simulate(robot, line, "simplified:rods=ignored", plant=plant) for plant in control.PLANTS]
+    assert all(r.status == "ok" for r in runs), [r.message for r in runs]
+    errors = [r.summary()["max_position_error"] for r in runs]
+    assert abs(errors[1] / errors[0] - 1.0) < 1e-4
+    assert runs[1].plant_gap < 1e-10
+
+
+def test_cli_writes_the_tracking_table(tmp_path, capsys):
+    out = tmp_path / "loop.csv"
+    code = main(["control", "--path", "line", "--motion-law", "cycloidal", "--distance", "0.1", "--duration", "0.1",
+                 "--model", "lumped-mass:split=two-thirds", "--model-error", "forearm_mass=+20%", "--payload", "0.5",
+                 "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert code == 0 and "platform: max |P - P_d|" in printed and "chain" in printed
+    import pandas as pd
+    frame = pd.read_csv(out)
+    assert {"t", "chain", "theta", "theta_d", "tau", "x", "x_d"} <= set(frame.columns)
+    assert (tmp_path / "loop.json").exists()

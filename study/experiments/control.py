@@ -3,9 +3,11 @@ driving the exact robot (the reference forward dynamics) along a path.
 
 The loop (``simulate``)
 -----------------------
-- **Plant**: the reference forward dynamics ``study.delta.forward`` (M(theta) alpha + h(theta, omega) = tau,
-  the exact mass model), integrated between controller ticks by its own RK4 at ``plant_step`` with its
-  step-halving error estimate; the plant's robot may carry a payload the controller does not know.
+- **Plant** (``PLANTS``): the reference forward dynamics ``study.delta.forward`` (M(theta) alpha +
+  h(theta, omega) = tau, the exact mass model), integrated between controller ticks by its own RK4 at
+  ``plant_step`` with its step-halving error estimate; or Pinocchio's constrained dynamics of the tree
+  closed by six ball joints (a second formulation of the same mass model, RK4 at 1e-4 s on its manifold).
+  The plant's robot may carry a payload the controller does not know.
 - **Controller**: at ``rate`` (1 kHz) it reads the plant's arm angles and rates (exactly, no noise) at
   tick t_k and holds one torque until t_k+1 (zero-order hold). Its model (``MODELS``) is evaluated on the
   controller's own robot, which may differ from the plant's on purpose (``model_error``: any mass of
@@ -37,8 +39,8 @@ order of the torque's rate times T^2 (``tests/test_control.py`` measures both).
 
 Statuses (``ControlResult.status``)
 -----------------------------------
-``ok``; ``plant-inaccurate`` (the plant's accumulated step-halving estimate exceeds ``plant_tolerance``:
-the plant left its forward-dynamics promise); ``plant-failed`` (the forward dynamics stopped: the state left
+``ok``; ``plant-inaccurate`` (the plant's accumulated step-halving estimate exceeds ``plant_tolerance``,
+or Pinocchio's ball-joint gap its ``gap_limit``: the plant left its forward-dynamics promise); ``plant-failed`` (the forward dynamics stopped: the state left
 the workspace); ``unstable`` (an arm-angle error beyond ``unstable_bound``: the run stops there);
 ``saturated`` (a torque above ``torque_limit`` was clipped). The first that applies, one line in
 ``message``.
@@ -70,8 +72,9 @@ MODELS: dict[str, dict[str, tuple[str, ...]]] = {
     "gravity": {},
     "none": {},
 }
-#: Plants.
-PLANTS = ("reference",)
+#: Plants: the reference forward dynamics (closed form, RK4), and Pinocchio's constrained dynamics of the
+#: tree closed by six ball joints (``study.pipelines.pinocchio``, RK4 on its configuration manifold).
+PLANTS = ("reference", "pinocchio")
 #: How the held torque is timed (module docstring).
 HOLDS = ("midpoint", "start")
 #: The masses of ``[inertia]`` a model error may scale (gravity is not a mass, arm_com not one either).
@@ -356,6 +359,72 @@ def path_torques(name: str, variant: dict, robot: Robot, trajectory: Trajectory)
 
 
 # ---------------------------------------------------------------------------------------------------------
+# Plants
+# ---------------------------------------------------------------------------------------------------------
+class _ReferencePlant:
+    """The reference forward dynamics (``study.delta.forward.forward``), one call per hold: RK4 at
+    ``plant_step`` with its step-halving estimate. State: theta, omega."""
+
+    def __init__(self, robot: Robot, options: ControlOptions, theta0, omega0, P0, V0):
+        self.robot = robot
+        self.opts = fwd.ForwardOptions(step=options.plant_step)
+        self.theta, self.omega = np.array(theta0, dtype=float), np.array(omega0, dtype=float)
+        self.worst_gap = 0.0  # minimal coordinates: the loops close exactly
+
+    def advance(self, tau: np.ndarray, t_eval: np.ndarray):
+        """theta, omega, P at t_eval (m, 3) under the constant tau, and the hold's error estimate (rad)."""
+        run = fwd.forward(self.robot, lambda t: np.broadcast_to(tau, (len(t), 3)), (t_eval[0], t_eval[-1]),
+                          self.theta, self.omega, self.opts, t_eval=t_eval)
+        self.theta, self.omega = run.theta[-1].copy(), run.omega[-1].copy()
+        return run.theta, run.omega, run.P, float(np.max(run.error_theta[-1]))
+
+
+class _PinocchioPlant:
+    """Pinocchio's ``constraintDynamics`` of the Delta tree closed by six ball joints, with classical RK4 on
+    its configuration manifold at ``PinocchioOptions.step`` (1e-4 s, Baumgarte gains on the gaps) and its
+    step-halving estimate, advanced hold by hold (the pipeline's own solver and integrator,
+    ``study.pipelines.pinocchio.pipeline``). State: Pinocchio's q, v; the start solved by its Newton."""
+
+    def __init__(self, robot: Robot, options: ControlOptions, theta0, omega0, P0, V0):
+        from study.delta.forward import _stage_times, _steps_per_piece
+        from study.pipelines.pinocchio import model as pm
+        from study.pipelines.pinocchio.pipeline import PinocchioOptions, _Forward, _Solver
+
+        self._stage_times, self._steps_per_piece = _stage_times, _steps_per_piece
+        self.pin_options = PinocchioOptions()
+        self.solver = _Solver(robot, True, self.pin_options)
+        self.forward = _Forward(self.solver, self.pin_options)
+        self.q, gap, _, _ = self.solver.position(pm.home_configuration(robot, self.solver.delta), P0)
+        self.v = self.solver.velocity(self.q, V0, self.solver._jacobian(self.q))
+        self.worst_gap = float(gap)
+
+    def advance(self, tau: np.ndarray, t_eval: np.ndarray):
+        delta = self.solver.delta
+        nodes = np.asarray(t_eval, dtype=float)
+        steps = self._steps_per_piece(nodes, self.pin_options.step, even=True)
+        runs = []
+        for s in (steps, steps // 2):
+            times = self._stage_times(nodes, s)
+            taus = np.broadcast_to(tau, (len(times), 3, 3)).copy()
+            qs, vs, failed_at = self.forward.run(nodes, s, times, taus, self.q, self.v)
+            if qs is None:
+                raise UnreachableError(f"Pinocchio's constraintDynamics returned non-finite values at "
+                                       f"t = {failed_at:.6f} s")
+            runs.append((qs, vs))
+        (qs, vs), (qc, _) = runs
+        self.q, self.v = qs[-1].copy(), vs[-1].copy()
+        self.worst_gap = max(self.worst_gap, float(np.max(np.abs(self.solver._gaps(self.q)))))
+        error = float(np.max(np.abs(qs[-1, delta.arm_q] - qc[-1, delta.arm_q]))) / 15.0  # RK4 step halving
+        P = qs[:, delta.platform_q:delta.platform_q + 3]
+        return qs[:, delta.arm_q], vs[:, delta.arm_v], P, error
+
+
+#: Largest ball-joint gap (m) an ``ok`` Pinocchio plant allows (the pipeline's own gap_limit).
+def _gap_limit(plant) -> float:
+    return plant.pin_options.gap_limit if hasattr(plant, "pin_options") else math.inf
+
+
+# ---------------------------------------------------------------------------------------------------------
 # The loop
 # ---------------------------------------------------------------------------------------------------------
 @dataclass
@@ -381,6 +450,9 @@ class ControlResult:
     status, message : str
     plant_error : float
         Accumulated step-halving estimate of the plant's arm angles (rad).
+    plant_gap : float
+        Largest loop-closure gap of the plant (m): 0 for the reference (minimal coordinates), Pinocchio's
+        ball-joint gap otherwise.
     seconds : float
         Wall time of the run.
     plant, model, law : str
@@ -400,6 +472,7 @@ class ControlResult:
     status: str
     message: str
     plant_error: float
+    plant_gap: float
     seconds: float
     plant: str
     model: str
@@ -491,7 +564,7 @@ def simulate(robot: Robot, trajectory: Trajectory, model: str = "reference", law
     payload : float
         kg on the plant's platform the controller does not know.
     plant : str
-        ``reference`` (the only plant so far).
+        ``reference`` or ``pinocchio`` (``PLANTS``).
     """
     from study.delta.robot import with_payload
     started = time.perf_counter()
@@ -526,9 +599,11 @@ def simulate(robot: Robot, trajectory: Trajectory, model: str = "reference", law
         tick_path = Trajectory(t_ctrl, *motion(t_ctrl), dict(trajectory.label))
         tau_ff = path_torques(name, variant, control_robot, tick_path)
 
-    plant_opts = fwd.ForwardOptions(step=options.plant_step)
     _, theta0, omega0, _ = _desired(plant_robot, motion, ticks[:1])
     theta, omega = theta0[0].copy(), omega0[0].copy()
+    P0, V0, _ = (x[0] for x in motion(ticks[:1]))
+    simulator = (_PinocchioPlant if plant == "pinocchio" else _ReferencePlant)(plant_robot, options, theta, omega,
+                                                                               P0, V0)
     alpha_prev = _desired(control_robot, motion, ticks[:1])[3][0]  # the path's own at t = 0 (at rest: 0)
     rec_t, rec_theta, rec_omega, rec_tau, rec_P, rec_tick = [], [], [], [], [], []
     status, message, plant_error, clipped = "ok", "", 0.0, 0
@@ -553,34 +628,37 @@ def simulate(robot: Robot, trajectory: Trajectory, model: str = "reference", law
         inside = [b for b in ends if t0 + 1e-12 < b < t1 - 1e-12]
         t_eval = np.array([t0, *inside, t1])
         try:
-            run = fwd.forward(plant_robot, lambda t, tau=tau: np.broadcast_to(tau, (len(t), 3)), (t0, t1),
-                              theta, omega, plant_opts, t_eval=t_eval)
+            run_theta, run_omega, run_P, hold_error = simulator.advance(tau, t_eval)
         except UnreachableError as exc:
             status, message = "plant-failed", f"the plant stopped at t = {t0:.4f} s: {exc}"
             break
-        plant_error += float(np.max(run.error_theta[-1]))
+        plant_error += hold_error
         for j in range(len(t_eval) - 1):
             rec_t.append(t_eval[j])
-            rec_theta.append(run.theta[j]), rec_omega.append(run.omega[j]), rec_P.append(run.P[j])
+            rec_theta.append(run_theta[j]), rec_omega.append(run_omega[j]), rec_P.append(run_P[j])
             rec_tau.append(tau), rec_tick.append(j == 0)
-        theta, omega = run.theta[-1].copy(), run.omega[-1].copy()
+        theta, omega = run_theta[-1].copy(), run_omega[-1].copy()
         alpha_prev = expected
         if not np.max(np.abs(theta - theta_ticks[k + 1])) <= options.unstable_bound:
             status = "unstable"
             message = (f"arm-angle error beyond {options.unstable_bound:g} rad at t = {t1:.4f} s: the loop "
                        f"diverged (bandwidth {options.bandwidth:g} Hz, damping {options.damping:g})")
-            rec_t.append(t1), rec_theta.append(theta), rec_omega.append(omega), rec_P.append(run.P[-1])
+            rec_t.append(t1), rec_theta.append(theta), rec_omega.append(omega), rec_P.append(run_P[-1])
             rec_tau.append(tau), rec_tick.append(True)
             break
     else:
-        rec_t.append(ticks[-1]), rec_theta.append(theta), rec_omega.append(omega), rec_P.append(run.P[-1])
+        rec_t.append(ticks[-1]), rec_theta.append(theta), rec_omega.append(omega), rec_P.append(run_P[-1])
         rec_tau.append(tau), rec_tick.append(True)
     t_rec = np.array(rec_t)
     P_d, theta_d, omega_d, _ = _desired(plant_robot, motion, t_rec)
-    if status == "ok" and plant_error > options.plant_tolerance:
+    if status == "ok" and not plant_error <= options.plant_tolerance:
         status = "plant-inaccurate"
         message = (f"the plant's accumulated step-halving estimate {plant_error:.3g} rad exceeds its promise "
-                   f"{options.plant_tolerance:g} rad (plant step {options.plant_step:g} s)")
+                   f"{options.plant_tolerance:g} rad")
+    if status == "ok" and not simulator.worst_gap <= _gap_limit(simulator):
+        status = "plant-inaccurate"
+        message = (f"the plant's ball-joint gap reached {simulator.worst_gap:.3g} m, above its promise "
+                   f"{_gap_limit(simulator):g} m")
     if status == "ok" and clipped:
         status = "saturated"
         message = f"torque clipped at {options.torque_limit:g} N m at {clipped} of {n_ticks} ticks"
@@ -588,6 +666,7 @@ def simulate(robot: Robot, trajectory: Trajectory, model: str = "reference", law
                          omega_d=omega_d, tau=np.array(rec_tau), P=np.array(rec_P), P_d=P_d,
                          is_tick=np.array(rec_tick), segment_ends=ends, status=status, message=message,
                          plant_error=plant_error, seconds=time.perf_counter() - started, plant=plant,
+                         plant_gap=simulator.worst_gap,
                          model=model_label(name, variant), law=law,
                          options={**asdict(options), "Kp": Kp, "Kd": Kd, "M0": M0.tolist(),
                                   "model_error": dict(model_error or {}), "payload": float(payload)})
