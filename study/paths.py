@@ -115,6 +115,8 @@ class ResultsDir(_Folder):
     bench = property(lambda self: self.root / "bench.json")
     baseline = property(lambda self: SweepDir(self.root / "baseline"))
     maps = property(lambda self: self.root / "maps")
+    #: every model's torque and tracking errors over the masses of [inertia] (study.experiments.sizing)
+    mass_sensitivity = property(lambda self: self.root / "mass_sensitivity.csv")
 
 
 @dataclass(frozen=True)

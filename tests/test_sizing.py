@@ -118,3 +118,21 @@ def test_size_cli_without_unit(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert code == 2 and "peak_torque" in err and "\n" not in err
     assert not (tmp_path / "s.csv").exists()
+
+
+def test_mass_sensitivity_on_a_robot_without_rods():
+    # The RL5-1450 has no connecting rods (rod_mass 0): leaving them out changes nothing, so every figure
+    # of simplified:rods=ignored equals the reference's (1e-9: the simplified model's torques to roundoff)
+    # at every mass of the sweep; its rod_mass is not varied (zero); the payload rows carry the kg.
+    options = sizing.SensitivityOptions(robots=("rl5_1450",), factors=(2.0,), payload_fractions=(1.0,),
+                                        path=PathSpec(kind="line", law="cycloidal", distance=0.1, duration=0.1),
+                                        tracking=("simplified:rods=ignored",))
+    frame = sizing.mass_sensitivity(options)
+    assert set(frame["varied"]) == {"nominal", "arm_mass", "arm_inertia", "forearm_mass", "platform_mass", "payload"}
+    assert frame.loc[frame["varied"] == "payload", "value"].unique().tolist() == [sizing.RATED_PAYLOAD["rl5_1450"]]
+    ignored = frame[frame["model"] == "simplified:rods=ignored"]
+    assert np.max(np.abs(ignored[["peak_tau_error", "rms_tau_error"]].to_numpy())) < 1e-9
+    assert np.all(np.isfinite(ignored["max_tracking_error"])) and np.all(ignored["max_tracking_error"] > 0)
+    assert frame.loc[frame["model"] == "reference", "max_tracking_error"].isna().all()  # not tracked
+    ranges = sizing.sensitivity_ranges(frame)
+    assert len(ranges) == len(sizing.MODELS)

@@ -166,3 +166,107 @@ def format_demands(frame: pd.DataFrame) -> str:
                      f"{row.peak_power:13.2f} {100 * row.peak_power_error:+7.2f}")
     lines.append("errors: (|model| - |reference|) / |reference|; + over-estimates (conservative), - under-estimates")
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Mass sensitivity: the conclusions carried across the masses, not stated for one guess
+# ---------------------------------------------------------------------------------------------------------
+#: Rated payloads of the sweep (kg). The RL5-1450's data set is named for 6 kg (RL5_6kg_*.m); the
+#: D3S-800's is not known: 2 kg is an assumption (the payload the study's torque sweep already uses).
+RATED_PAYLOAD = {"d3s800": 2.0, "rl5_1450": 6.0}
+
+
+@dataclass(frozen=True)
+class SensitivityOptions:
+    """The mass sweep (``mass_sensitivity``).
+
+    Attributes
+    ----------
+    robots : tuple of str
+        Robots of ``models/``.
+    factors : tuple of float
+        Each mass of ``[inertia]`` (``control.MASS_KEYS``) scaled by each factor, one at a time (a mass that
+        is zero, the RL5-1450's rods, is not varied).
+    payload_fractions : tuple of float
+        Payloads as fractions of ``RATED_PAYLOAD`` (0 is the nominal robot, not repeated).
+    path : PathSpec
+        The pick-and-place cycle in 0.5 s.
+    tracking : tuple of str
+        Controller models whose computed-torque tracking error is measured (on the reference plant, the
+        model built on the same masses as the plant: the error is the model's simplification alone).
+    """
+
+    robots: tuple[str, ...] = ("d3s800", "rl5_1450")
+    factors: tuple[float, ...] = (0.5, 2.0)
+    payload_fractions: tuple[float, ...] = (0.5, 1.0)
+    path: PathSpec = PathSpec(kind="cycle", law="cycloidal", duration=0.5)
+    tracking: tuple[str, ...] = ("reference", "simplified:rods=ignored", "lumped-mass:split=half",
+                                 "lumped-mass:split=two-thirds")
+
+
+def mass_variants(robot: Robot, name: str, options: SensitivityOptions) -> list[tuple[str, float, Robot]]:
+    """(varied, value, robot) of the sweep: ``nominal`` (1.0), each non-zero mass times each factor, and
+    ``payload`` at each fraction of the rated payload (value in kg)."""
+    from study.delta.robot import with_payload
+    from study.experiments.control import MASS_KEYS
+    out = [("nominal", 1.0, robot)]
+    for key in MASS_KEYS:
+        if getattr(robot.inertia, key) == 0.0:
+            continue
+        for factor in options.factors:
+            out.append((key, float(factor), replace(robot, inertia=replace(robot.inertia, **{
+                key: getattr(robot.inertia, key) * factor}))))
+    for fraction in options.payload_fractions:
+        kg = fraction * RATED_PAYLOAD[name]
+        out.append(("payload", kg, with_payload(robot, kg)))
+    return out
+
+
+def mass_sensitivity(options: SensitivityOptions | None = None) -> pd.DataFrame:
+    """Every model's signed peak and RMS torque errors per chain (``demands``) and the computed-torque
+    tracking error of the models in ``options.tracking`` (max |P - P_d| and the largest error at a segment
+    end, m; the same on the three chain rows of a model; NaN for a model not tracked), over the mass
+    sweep of each robot. One row per robot, variation, model and chain."""
+    from study.delta.library import load
+    from study.experiments.control import simulate
+    options = options or SensitivityOptions()
+    frames = []
+    for name in options.robots:
+        for varied, value, robot in mass_variants(load(name), name, options):
+            trajectory = options.path.trajectory(robot)
+            frame = demands(robot, trajectory)
+            frame["max_tracking_error"] = np.nan
+            frame["segment_end_tracking_error"] = np.nan
+            for model in options.tracking:
+                result = simulate(robot, trajectory, model, "computed-torque")
+                if result.status != "ok":
+                    raise StudyError(f"mass sensitivity: {name} {varied}={value:g}, {model}: {result.status}: "
+                                     f"{result.message}")
+                summary = result.summary()
+                rows = frame["model"] == model
+                frame.loc[rows, "max_tracking_error"] = summary["max_position_error"]
+                frame.loc[rows, "segment_end_tracking_error"] = float(np.nanmax(summary["segment_end_errors"]))
+            frame.insert(0, "robot", name)
+            frame.insert(1, "varied", varied)
+            frame.insert(2, "value", value)
+            frames.append(frame)
+    return pd.concat(frames, ignore_index=True)
+
+
+def sensitivity_ranges(frame: pd.DataFrame) -> pd.DataFrame:
+    """Per robot and model, the range over the sweep (and the chains) of the signed peak and RMS torque
+    errors and of the tracking errors: the conclusions as ranges (columns ``<figure>_min``, ``_max``)."""
+    keys = ["peak_tau_error", "rms_tau_error", "max_tracking_error", "segment_end_tracking_error"]
+    grouped = frame.groupby(["robot", "model"], sort=False)[keys]
+    out = grouped.min().add_suffix("_min").join(grouped.max().add_suffix("_max"))
+    return out.reset_index()
+
+
+def write_mass_sensitivity(results=None, options: SensitivityOptions | None = None) -> pd.DataFrame:
+    """Run ``mass_sensitivity`` and write it to ``results/mass_sensitivity.csv`` (atomically)."""
+    from study.io import write_csv
+    from study.paths import ResultsDir
+    results = results if results is not None else ResultsDir()
+    frame = mass_sensitivity(options)
+    write_csv(frame, results.mass_sensitivity)
+    return frame
