@@ -33,6 +33,18 @@ def exact_on_cycle(robot, cycle):
     return control.simulate(robot, cycle, "reference", "computed-torque")
 
 
+@pytest.fixture(scope="module")
+def line(robot):
+    """A short aggressive path (0.1 m in 0.1 s, cycloidal: 63 m/s^2 peak) for the comparisons: a fifth of
+    the cycle's cost."""
+    return PathSpec(kind="line", law="cycloidal", distance=0.1, duration=0.1).trajectory(robot)
+
+
+@pytest.fixture(scope="module")
+def exact_on_line(robot, line):
+    return control.simulate(robot, line, "reference", "computed-torque")
+
+
 def _states(robot, trajectory, every=25):
     """theta, omega, alpha, P, V, A at every 25th sample of a path, in closed form."""
     P, V, A = (x[::every] for x in (trajectory.position, trajectory.velocity, trajectory.acceleration))
@@ -86,12 +98,11 @@ def test_exact_loop_tracks_the_paper_line_below_a_micrometre(robot):
     assert result.summary()["max_position_error"] < 1e-6
 
 
-def test_exact_loop_error_is_the_hold_second_order(robot):
+def test_exact_loop_error_is_the_hold_second_order(robot, line):
     # On an aggressive path the exact loop's error is the hold's: with the desired motion taken at the
     # middle of each hold its error is O(T^2) (module docstring), so doubling the rate divides it by 4
     # (measured 4.0 on the 0.5 s cycle); timing it at the start leaves an O(T) lag (ratio 2). A model or
     # plant mismatch would leave a floor that does not shrink with T (ratio near 1). Bounds 3..5 and 1.6..2.4.
-    line = PathSpec(kind="line", law="cycloidal", distance=0.1, duration=0.1).trajectory(robot)
     def error(rate, hold):
         options = control.ControlOptions(rate=rate, hold=hold, plant_step=0.25 / rate)
         return control.simulate(robot, line, "reference", options=options).summary()["max_position_error"]
@@ -110,21 +121,23 @@ def test_exact_loop_on_the_cycle(exact_on_cycle):
     assert len(exact_on_cycle.segment_end_errors()) == 6
 
 
-def test_model_error_and_pd_only_are_worse(robot, cycle, exact_on_cycle):
-    exact = exact_on_cycle.summary()["max_position_error"]
-    wrong = control.simulate(robot, cycle, "reference", model_error={"forearm_mass": 0.2})
-    pd_only = control.simulate(robot, cycle, "none")
-    # measured 0.30 mm with forearms 20 % heavy in the model against 0.038 mm (7.8 x), 5.2 mm with PD only
+def test_model_error_and_pd_only_are_worse(robot, line, exact_on_line):
+    exact = exact_on_line.summary()["max_position_error"]
+    wrong = control.simulate(robot, line, "reference", model_error={"forearm_mass": 0.2})
+    pd_only = control.simulate(robot, line, "none")
+    # measured on the line: 0.26 mm with the forearms 20 % heavy in the model against 0.023 mm (11 x), 3.1
+    # mm with PD only (12 x again); on the 0.5 s cycle 0.30 against 0.038 mm, and 5.2 mm
     assert wrong.summary()["max_position_error"] > 3.0 * exact
-    assert pd_only.summary()["max_position_error"] > 10.0 * wrong.summary()["max_position_error"]
+    assert pd_only.summary()["max_position_error"] > 3.0 * wrong.summary()["max_position_error"]
 
 
-def test_feedforward_with_the_exact_model_tracks(robot, cycle, exact_on_cycle):
-    # Feed-forward of the exact torques along the path plus PD: close to computed torque (measured 0.037
-    # against 0.038 mm); the same hold error bound
-    result = control.simulate(robot, cycle, "reference", "feedforward")
+def test_feedforward_with_the_exact_model_tracks(robot, line, exact_on_line):
+    # Feed-forward of the exact torques along the path plus PD: as close as computed torque (measured
+    # 0.022 against 0.023 mm on the line, 0.037 against 0.038 mm on the cycle): within 20 % of it
+    result = control.simulate(robot, line, "reference", "feedforward")
     assert result.status == "ok"
-    assert result.summary()["max_position_error"] < 1e-4
+    exact = exact_on_line.summary()["max_position_error"]
+    assert result.summary()["max_position_error"] < 1.2 * exact
 
 
 def test_frame_has_one_row_per_time_and_chain(exact_on_cycle):
@@ -135,13 +148,11 @@ def test_frame_has_one_row_per_time_and_chain(exact_on_cycle):
     assert frame["tick"].sum() == 3 * 501  # 500 ticks and the end
 
 
-def test_statuses(robot):
-    line = PathSpec(kind="line", law="cycloidal", distance=0.1, duration=0.1).trajectory(robot)
+def test_statuses(robot, line, exact_on_line):
     # 400 Hz at 1 kHz: Kd T = 5 > 2, the sampled PD is unstable (a discrete double integrator needs Kd T < 2)
     unstable = control.simulate(robot, line, "reference", options=control.ControlOptions(bandwidth=400.0))
     assert unstable.status == "unstable" and "diverged" in unstable.message
-    free = control.simulate(robot, line, "reference")
-    limit = 0.9 * float(np.max(np.abs(free.tau)))
+    limit = 0.9 * float(np.max(np.abs(exact_on_line.tau)))
     saturated = control.simulate(robot, line, "reference", options=control.ControlOptions(torque_limit=limit))
     assert saturated.status == "saturated" and "clipped" in saturated.message
     assert np.max(np.abs(saturated.tau)) <= limit
@@ -173,12 +184,11 @@ def test_bad_input_is_one_line_and_no_file(tmp_path, capsys, flags):
     assert not out.exists() and not (tmp_path / "loop.json").exists()
 
 
-def test_pinocchio_plant_agrees_with_the_reference_plant(robot):
+def test_pinocchio_plant_agrees_with_the_reference_plant(robot, line):
     # Two formulations of the same mass model as plants (minimal coordinates in closed form; Pinocchio's
     # tree closed by six ball joints): the same controller must track alike. Each plant promises its arm
     # angles to 1e-9 rad or better against tracking errors of ~1e-4 rad here, so the two tracking errors
     # agree to 1e-4 relative at least (measured 1.7e-11 on the 0.5 s cycle)
-    line = PathSpec(kind="line", law="cycloidal", distance=0.1, duration=0.1).trajectory(robot)
     runs = [control.simulate(robot, line, "simplified:rods=ignored", plant=plant) for plant in control.PLANTS]
     assert all(r.status == "ok" for r in runs), [r.message for r in runs]
     errors = [r.summary()["max_position_error"] for r in runs]

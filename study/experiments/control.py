@@ -60,7 +60,7 @@ from study.delta.dynamics import platform_jacobian, require_inertia
 from study.delta.kinematics import forearm_vectors
 from study.delta.robot import E_Z, INERTIA_UNITS, Robot
 from study.delta.trajectory import Trajectory
-from study.errors import ParameterError, UnreachableError, VariantError
+from study.errors import ParameterError, StudyError, UnreachableError, VariantError
 
 #: Control laws.
 LAWS = ("computed-torque", "feedforward")
@@ -355,7 +355,10 @@ def path_torques(name: str, variant: dict, robot: Robot, trajectory: Trajectory)
                                                trajectory.acceleration)
         return fwd.bias(robot, theta, np.zeros_like(omega))
     pipeline = {"reference": "loop-closure"}.get(name, name)
-    return run_pipeline(pipeline, robot, trajectory, variant).tau
+    result = run_pipeline(pipeline, robot, trajectory, variant)
+    if result.status != "ok":  # the model's torques are only as good as its pipeline promises
+        raise StudyError(f"feed-forward torques of {model_label(name, variant)}: {result.status}: {result.message}")
+    return result.tau
 
 
 # ---------------------------------------------------------------------------------------------------------
