@@ -1,5 +1,5 @@
 """The command-line face of the study: ``delta-study run | describe | pipelines | bench | table | sweep | paper
-| convergence | report | html | stale | regress | baseline``.
+| convergence | report | html | stale | regress | baseline | control | size``.
 
 Degrees exist only here (plan and elevation angles); everything handed to the package is SI. Every
 error is one line on stderr (``error: ...``) and a non-zero exit; output files are written atomically.

@@ -580,7 +580,7 @@ def simulate(robot: Robot, trajectory: Trajectory, model: str = "reference", law
     require_inertia(robot)
     plant_robot = with_payload(robot, payload) if payload else robot
     control_robot = with_model_error(robot, model_error)
-    motion, breaks = fwd.path_motion(trajectory)
+    motion, _ = fwd.path_motion(trajectory)  # the law at any time (its breaks do not matter: tau is held)
     duration = float(trajectory.t[-1])
     T = 1.0 / options.rate
     n_ticks = int(round(duration / T))
@@ -596,7 +596,7 @@ def simulate(robot: Robot, trajectory: Trajectory, model: str = "reference", law
     ctrl = controller_model(name, variant, control_robot, motion(ticks[:1])[0][0])
     hold_shift = 0.5 * T if options.hold == "midpoint" else 0.0
     t_ctrl = ticks[:-1] + hold_shift
-    P_c, theta_c, omega_c, alpha_c = _desired(control_robot, motion, t_ctrl)
+    _, theta_c, omega_c, alpha_c = _desired(control_robot, motion, t_ctrl)
     theta_ticks = _desired(plant_robot, motion, ticks)[1]  # for the stability check
     if law == "feedforward":
         tick_path = Trajectory(t_ctrl, *motion(t_ctrl), dict(trajectory.label))
