@@ -503,11 +503,14 @@ class ControlResult:
 
     def summary(self) -> dict:
         """The tracking figures (SI): platform max / RMS |P - P_d| (m) and at the segment ends; per chain
-        max / RMS |theta - theta_d| (rad), peak and RMS |tau| (N m). RMS over the ticks (equally spaced)."""
+        max / RMS |theta - theta_d| (rad), the max error of the arm tip |b - b_d| = 2 L sin(|dtheta| / 2)
+        (m: the tip turns about the fixed arm axis), peak and RMS |tau| (N m). RMS over the ticks (equally
+        spaced)."""
         tick = self.is_tick
         e = self.position_error
         de = np.abs(self.angle_error)
         return {
+            "max_tip_error": np.max(2.0 * self.options["arm_length"] * np.sin(0.5 * de), axis=0).tolist(),
             "max_position_error": float(np.max(e)), "rms_position_error": float(np.sqrt(np.mean(e[tick] ** 2))),
             "segment_end_errors": self.segment_end_errors().tolist(),
             "max_angle_error": np.max(de, axis=0).tolist(),
@@ -671,7 +674,7 @@ def simulate(robot: Robot, trajectory: Trajectory, model: str = "reference", law
                          plant_error=plant_error, seconds=time.perf_counter() - started, plant=plant,
                          plant_gap=simulator.worst_gap,
                          model=model_label(name, variant), law=law,
-                         options={**asdict(options), "Kp": Kp, "Kd": Kd, "M0": M0.tolist(),
+                         options={**asdict(options), "Kp": Kp, "Kd": Kd, "M0": M0.tolist(), "arm_length": robot.L,
                                   "model_error": dict(model_error or {}), "payload": float(payload)})
 
 
@@ -685,9 +688,40 @@ def format_summary(result: ControlResult) -> str:
              + (f": {result.message}" if result.message else ""),
              f"platform: max |P - P_d| {s['max_position_error'] * 1e3:.4g} mm, RMS {s['rms_position_error'] * 1e3:.4g} mm; "
              f"at the segment ends (mm): " + ", ".join(f"{x:.4g}" for x in ends),
-             f"{'chain':>5s} {'max|dtheta| mrad':>17s} {'RMS dtheta mrad':>16s} {'peak|tau| N m':>14s} {'RMS tau N m':>12s}"]
+             f"{'chain':>5s} {'max|dtheta| mrad':>17s} {'RMS dtheta mrad':>16s} {'max|db| mm':>11s} "
+             f"{'peak|tau| N m':>14s} {'RMS tau N m':>12s}"]
     for i in range(3):
         lines.append(f"{i + 1:5d} {s['max_angle_error'][i] * 1e3:17.4g} {s['rms_angle_error'][i] * 1e3:16.4g} "
-                     f"{s['peak_tau'][i]:14.4g} {s['rms_tau'][i]:12.4g}")
+                     f"{s['max_tip_error'][i] * 1e3:11.4g} {s['peak_tau'][i]:14.4g} {s['rms_tau'][i]:12.4g}")
     lines.append(f"plant error estimate {result.plant_error:.2g} rad; {result.seconds:.2f} s")
     return "\n".join(lines)
+
+
+#: Controller models of the tracking table (``tracking_under_model_error``).
+TRACKING_MODELS = ("reference", "simplified:rods=ignored", "lumped-mass:split=half", "lumped-mass:split=two-thirds",
+                   "gravity", "none")
+
+
+def tracking_under_model_error(robot: Robot, trajectory: Trajectory, models=TRACKING_MODELS,
+                               change: float = 0.2, payload: float = 0.0, law: str = "computed-torque",
+                               options: ControlOptions | None = None) -> pd.DataFrame:
+    """The tracking of each controller model with the controller's masses right and with each non-zero mass
+    of ``[inertia]`` off by +/- ``change`` (one at a time), and with an unknown ``payload`` (kg, plant
+    only) when one is given. One row per model and case: ``mass`` (``none``, a key, or ``payload``),
+    ``change``, max and RMS |P - P_d| and the largest error at a segment end (m), status."""
+    rows = []
+    inertia = require_inertia(robot)
+    cases = [("none", 0.0, {}, 0.0)]
+    cases += [(key, sign * change, {key: sign * change}, 0.0) for key in MASS_KEYS if getattr(inertia, key) > 0
+              for sign in (1.0, -1.0)]
+    if payload:
+        cases.append(("payload", float(payload), {}, float(payload)))
+    for model in models:
+        for mass, value, error, kg in cases:
+            result = simulate(robot, trajectory, model, law, options, error, kg)
+            s = result.summary()
+            rows.append({"model": result.model, "mass": mass, "change": value, "max_position_error":
+                         s["max_position_error"], "rms_position_error": s["rms_position_error"],
+                         "segment_end_error": float(np.nanmax(s["segment_end_errors"])),
+                         "status": result.status})
+    return pd.DataFrame(rows)
