@@ -207,3 +207,15 @@ def test_cli_writes_the_tracking_table(tmp_path, capsys):
     frame = pd.read_csv(out)
     assert {"t", "chain", "theta", "theta_d", "tau", "x", "x_d"} <= set(frame.columns)
     assert (tmp_path / "loop.json").exists()
+
+
+def test_tracking_under_model_error(robot, line, exact_on_line):
+    frame = control.tracking_under_model_error(robot, line, models=("reference",), masses=("forearm_mass",),
+                                               payload=0.5)
+    assert frame["mass"].tolist() == ["none", "forearm_mass", "forearm_mass", "payload"]
+    assert frame["change"].tolist() == [0.0, 0.2, -0.2, 0.5]
+    assert (frame["status"] == "ok").all()
+    # the masses right: the same run as the fixture's, to the last bit (deterministic)
+    assert frame["max_position_error"].iloc[0] == exact_on_line.summary()["max_position_error"]
+    # forearms off by 20 % either way, or an unknown 0.5 kg: several times the hold's own error
+    assert (frame["max_position_error"].iloc[1:] > 3.0 * frame["max_position_error"].iloc[0]).all()

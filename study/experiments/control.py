@@ -704,15 +704,15 @@ TRACKING_MODELS = ("reference", "simplified:rods=ignored", "lumped-mass:split=ha
 
 def tracking_under_model_error(robot: Robot, trajectory: Trajectory, models=TRACKING_MODELS,
                                change: float = 0.2, payload: float = 0.0, law: str = "computed-torque",
-                               options: ControlOptions | None = None) -> pd.DataFrame:
+                               options: ControlOptions | None = None, masses=MASS_KEYS) -> pd.DataFrame:
     """The tracking of each controller model with the controller's masses right and with each non-zero mass
-    of ``[inertia]`` off by +/- ``change`` (one at a time), and with an unknown ``payload`` (kg, plant
+    of ``[inertia]`` among ``masses`` off by +/- ``change`` (one at a time), and with an unknown ``payload`` (kg, plant
     only) when one is given. One row per model and case: ``mass`` (``none``, a key, or ``payload``),
     ``change``, max and RMS |P - P_d| and the largest error at a segment end (m), status."""
     rows = []
     inertia = require_inertia(robot)
     cases = [("none", 0.0, {}, 0.0)]
-    cases += [(key, sign * change, {key: sign * change}, 0.0) for key in MASS_KEYS if getattr(inertia, key) > 0
+    cases += [(key, sign * change, {key: sign * change}, 0.0) for key in masses if getattr(inertia, key) > 0
               for sign in (1.0, -1.0)]
     if payload:
         cases.append(("payload", float(payload), {}, float(payload)))
