@@ -3,9 +3,11 @@ energy, the compiled kernel against the vectorised form, the motion laws it eval
 integration under the reference torques, a power balance and a free swing."""
 
 import dataclasses
+import json
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from study.delta import dynamics
@@ -182,14 +184,19 @@ def test_forward_under_reference_torques_reproduces_the_motion(robot, make):
     assert error <= 2.0 * result.extra["error_theta"].max() + 1e-13
 
 
-def test_a_coarse_step_is_not_ok(robot):
+def test_a_coarse_step_is_not_ok_unless_refined(robot):
     trajectory = pick_and_place_cycle(robot, duration=0.5)
-    result = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"}, fw.ForwardOptions(step=1e-3))
+    coarse = fw.ForwardOptions(step=1e-3, max_halvings=0)
+    result = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"}, coarse)
     # measured: step halving estimates 7e-9 rad at 5e-4 s (an even number of steps per 1 ms sample)
     assert result.status == "inaccurate" and "theta" in result.message and "\n" not in result.message
     reference = run_pipeline("loop-closure", robot, trajectory)
-    assert np.abs(result.theta - reference.theta).max() > get_spec("loop-closure").stated_accuracy(
-        {"mode": "forward"}).abs_theta  # and it really is outside the stated accuracy
+    stated = get_spec("loop-closure").stated_accuracy({"mode": "forward"}).abs_theta
+    assert np.abs(result.theta - reference.theta).max() > stated  # and it really is outside the stated accuracy
+    # with halvings allowed, the run halves its step until the estimate meets the figure (5e-4 -> 1.25e-4 s)
+    refined = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"}, fw.ForwardOptions(step=1e-3))
+    assert refined.status == "ok" and refined.options["halvings"] == 2
+    assert np.abs(refined.theta - reference.theta).max() <= stated
 
 
 def test_rk4_converges_at_fourth_order(robot):
@@ -205,12 +212,13 @@ def test_power_balance_along_a_forward_run(robot):
     trajectory = line(robot, **CYCLOIDAL_LINE)
     run = fw.forward_along(robot, trajectory)
     # E = T + U of the integrated states against the actuators' work W = int tau . omega dt (integrated with
-    # the state): no reference motion involved; the balance holds to the integration error (~1e-14 J here)
+    # the state): no reference motion involved; the balance holds to the integration error (6e-14 J of a
+    # 5.7 J swing measured)
     swing = np.ptp(run.energy) + np.ptp(run.work)
     assert swing > 1.0  # J: the check is not vacuous
     assert np.abs(run.energy_error).max() <= 1e-10 * swing
     # and the power tau . omega is dE/dt at the samples (central differences of E over 2 ms, error
-    # ~ dt^2 E''' / 6; compared where the motion is smooth)
+    # ~ dt^2 E''' / 6: 1.8e-4 of the peak power measured)
     power = np.sum(run.tau * run.omega, axis=1)
     dE = (run.energy[2:] - run.energy[:-2]) / (run.t[2:] - run.t[:-2])
     assert np.abs(dE - power[1:-1]).max() <= 1e-3 * np.abs(power).max()
@@ -223,8 +231,8 @@ def test_free_swing_keeps_its_energy(robot):
     for options in (fw.ForwardOptions(), fw.ForwardOptions(method="DOP853", rtol=1e-11, atol=1e-12)):
         run = fw.forward(robot, zero, (0.0, 0.1), theta0, np.zeros(3), options, t_eval=t)
         assert np.abs(run.omega[-1]).max() > 1.0  # rad/s: it does swing
-        # a conservative system: E stays constant to the integrator's error; measured drift below 1e-12 J
-        # for ~1 J of kinetic energy exchanged
+        # a conservative system: E stays constant to the integrator's error; measured drift 1.2e-14 J (RK4)
+        # and 6.9e-11 J (DOP853 at rtol 1e-11) while 1.4 J of potential energy turns kinetic
         assert np.abs(run.energy - run.energy[0]).max() <= 1e-9
         assert np.all(run.work == 0.0)
 
@@ -247,3 +255,84 @@ def test_forward_mode_does_not_report_torques(robot):
     assert "tau" in spec.quantities_for(spec.resolve({})) and "tau" not in spec.quantities_for(
         spec.resolve({"mode": "forward"}))
     assert spec.resolve({}) == {"mode": "inverse"}
+
+
+# ---- delta-study simulate ----
+SHORT_LINE = ["--law", "cycloidal", "--plan", "117", "--elevation", "20", "--distance", "0.1", "--duration", "0.1"]
+
+
+def test_simulate_under_reference_torques_is_the_forward_mode(tmp_path):
+    from study.cli import main
+
+    out = tmp_path / "sim.csv"
+    args = ["simulate", "--pipeline", "loop-closure", "--torque", "reference", *SHORT_LINE, "--out", str(out)]
+    assert main(args) == 0
+    frame = pd.read_csv(out)
+    assert frame.tau.isna().all() and set(frame.variant) == {"mode=forward"}
+    inverse = tmp_path / "inv.csv"
+    assert main(["run", "--pipeline", "loop-closure", *SHORT_LINE, "--out", str(inverse)]) == 0
+    # the table's figure for the reference forward dynamics
+    assert np.abs(frame.theta - pd.read_csv(inverse).theta).max() <= 1e-10
+    meta = json.loads((tmp_path / "sim.json").read_text())
+    assert meta["status"] == "ok" and meta["options"]["torque"] == "reference"
+
+
+def test_simulate_from_a_torque_file_two_engines_agree(tmp_path):
+    from study.cli import main
+
+    inverse = tmp_path / "inv.csv"
+    assert main(["run", "--pipeline", "loop-closure", *SHORT_LINE, "--out", str(inverse)]) == 0
+    # a run output's tau column, linear between its 1 ms samples: not the path's torque any more (the open
+    # loop drifts off the path), but the same input to both engines
+    runs = {}
+    for name in ("loop-closure", "pinocchio"):
+        out = tmp_path / f"{name}.csv"
+        assert main(["simulate", "--pipeline", name, "--torque", str(inverse), *SHORT_LINE, "--out", str(out)]) == 0
+        runs[name] = pd.read_csv(out)
+        assert json.loads((tmp_path / f"{name}.json").read_text())["status"] == "ok"
+    # two models of one mass model under one input: each within its stated 1e-10 / 1e-9 rad of the exact
+    # motion, so within 1.1e-9 of each other
+    assert np.abs(runs["loop-closure"].theta - runs["pinocchio"].theta).max() <= 1.1e-9
+    # the wide form t,tau1,tau2,tau3 of the same torques gives the same run
+    tidy = pd.read_csv(inverse)
+    wide = pd.DataFrame({"t": tidy.t[0::3].to_numpy(), **{f"tau{i}": tidy.tau[i - 1::3].to_numpy() for i in (1, 2, 3)}})
+    wide.to_csv(tmp_path / "wide.csv", index=False)
+    out = tmp_path / "wide_run.csv"
+    assert main(["simulate", "--pipeline", "loop-closure", "--torque", str(tmp_path / "wide.csv"), *SHORT_LINE,
+                 "--out", str(out)]) == 0
+    assert np.array_equal(pd.read_csv(out).theta, runs["loop-closure"].theta)
+
+
+@pytest.mark.parametrize("content, message", [
+    ("t,tau1,tau2,tau3\n0,1,2,3\n0.1,1,2\n", "line 3"),
+    ("t,tau1,tau2,tau3\n0,1,2,3\n0,1,2,3\n", "strictly increasing"),
+    ("t,x,y,z\n0,1,2,3\n0.1,1,2,3\n", "needs the columns"),
+    ("t,tau1,tau2,tau3\n0,1,2,nan\n0.1,1,2,3\n", "NaN"),
+    ("t,tau1,tau2,tau3\n0,1,2,3\n0.05,1,2,3\n", "no extrapolation"),  # shorter than the 0.1 s path
+])
+def test_a_bad_torque_file_is_one_line_and_no_file(tmp_path, capsys, content, message):
+    from study.cli import main
+
+    bad = tmp_path / "torque.csv"
+    bad.write_text(content)
+    out = tmp_path / "out.csv"
+    assert main(["simulate", "--pipeline", "loop-closure", "--torque", str(bad), *SHORT_LINE, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert not out.exists() and not (tmp_path / "out.json").exists()
+
+
+def test_simulate_refuses_a_pipeline_without_forward_mode(tmp_path, capsys):
+    from study.cli import main
+
+    out = tmp_path / "x.csv"
+    assert main(["simulate", "--pipeline", "lumped-mass", "--torque", "reference", "--out", str(out)]) == 2
+    assert "no forward mode" in capsys.readouterr().err
+
+
+def test_at_rest_under_the_static_torques_it_stays_at_rest(robot):
+    trajectory = straight_line(robot, speed=0.0, duration=0.05)
+    result = run_pipeline("loop-closure", robot, trajectory, {"mode": "forward"})
+    # the gravity torques hold the pose: no motion, no error (and a zero peak rate is no reason to fail)
+    assert result.status == "ok", result.message
+    assert np.abs(result.theta - result.theta[0]).max() <= 1e-14 and np.abs(result.omega).max() <= 1e-12
