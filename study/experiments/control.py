@@ -397,7 +397,9 @@ class _PinocchioPlant:
         self.pin_options = PinocchioOptions()
         self.solver = _Solver(robot, True, self.pin_options)
         self.forward = _Forward(self.solver, self.pin_options)
-        self.q, gap, _, _ = self.solver.position(pm.home_configuration(robot, self.solver.delta), P0)
+        # position() returns (q, largest gap, ...): only the first two are used here
+        solved = self.solver.position(pm.home_configuration(robot, self.solver.delta), P0)
+        self.q, gap = solved[0], solved[1]
         self.v = self.solver.velocity(self.q, V0, self.solver._jacobian(self.q))
         self.worst_gap = float(gap)
 
