@@ -4,7 +4,8 @@
 ``resolve`` turns either into a path and ``load`` into a validated ``Robot``. ``describe_robots`` is the
 table of ``delta-study robots``: each robot's home and the extent of its reachable workspace on a grid.
 
-Reachable (``reachable_mask``): below the base plane (z < 0, where the inverse kinematics' elbow-out branch is
+Reachable (``reachable_mask``, the rule of ``study.delta.kinematics.reachability``, which every command's
+refusal uses too): below the base plane (z < 0, where the inverse kinematics' elbow-out branch is
 the working one), every chain closes its loop (discriminant > 0), no chain is at an inverse singularity
 (|d . db/dtheta| >= ``SINGULAR_TOLERANCE`` L Lf: the criteria of ``study.delta.kinematics.check_reachable``,
 evaluated on many points at once), and the platform is in the working assembly mode: det[d_1 d_2 d_3] of the
@@ -22,8 +23,7 @@ import numpy as np
 import pandas as pd
 
 from study.errors import ParameterError
-from study.delta.kinematics import (SINGULAR_TOLERANCE, arm_rate_jacobian, discriminant, forearm_vectors,
-                                inverse_kinematics)
+from study.delta.kinematics import reachability
 from study.delta.robot import Robot, load_robot
 from study.paths import DEFAULT_ROBOT, MODELS
 
@@ -42,8 +42,11 @@ def robot_names(models: Path = MODELS) -> list[str]:
 def resolve(name_or_path: str | Path, models: Path = MODELS) -> Path:
     """The robot file of a name from ``models/`` or of a path.
 
-    A name (no folder part, no ``.toml``) is looked up in ``models``; anything else is a path, which must
-    exist. Raises a one-line ParameterError naming the input and the known names otherwise.
+    The one rule of the study (the command line's ``--robot`` and ``study.load_robot`` alike): a name of
+    ``models`` (a file stem, no folder part, no ``.toml``) names that robot, even where a file of that name
+    lies in the working folder, so that a name means the same robot wherever the study is run; anything
+    else is a path, which must exist. Raises a one-line ParameterError naming the input and the known
+    names otherwise.
     """
     text = str(name_or_path).strip()
     names = robot_names(models)
@@ -61,6 +64,18 @@ def load(name_or_path: str | Path | None = None, models: Path = MODELS) -> Robot
     return load_robot(DEFAULT_ROBOT if name_or_path is None else resolve(name_or_path, models))
 
 
+def load_robots(names_or_paths=None, models: Path = MODELS) -> dict[str, Robot]:
+    """Robots by their ``[robot]`` name, each loaded by the one rule of ``resolve`` (default: the study's
+    robot); two different robots of one name are refused in one line (their cases would share a key)."""
+    robots: dict[str, Robot] = {}
+    for text in names_or_paths or [None]:
+        robot = load(text, models)
+        if robot.name in robots and robots[robot.name] != robot:
+            raise ParameterError(f"two robots are named {robot.name!r}; give each file its own [robot] name")
+        robots[robot.name] = robot
+    return robots
+
+
 def reach(robot: Robot) -> float:
     """Largest horizontal distance of P from the axis any pose can have, an upper bound (m):
     the arm tip at most R + L from the axis, the lower-joint midpoint Lf further, P r cos(delta) back."""
@@ -68,21 +83,9 @@ def reach(robot: Robot) -> float:
 
 
 def reachable_mask(robot: Robot, P: np.ndarray) -> np.ndarray:
-    """True where the platform centre can be at ``P`` (..., 3) (m): see the module docstring. Shape (...)."""
-    P = np.asarray(P, dtype=float)
-    with np.errstate(invalid="ignore"):
-        D = discriminant(robot, P)
-        theta = inverse_kinematics(robot, P)
-        J_theta, _ = arm_rate_jacobian(robot, P, theta)
-        ok = (D > 0.0) & np.isfinite(theta) & (np.abs(J_theta) >= SINGULAR_TOLERANCE * robot.L * robot.Lf)
-        mode = np.sign(np.linalg.det(forearm_vectors(robot, P, theta))) == _home_mode(robot)
-    return np.all(ok, axis=-1) & (P[..., 2] < 0.0) & mode
-
-
-def _home_mode(robot: Robot) -> float:
-    """Sign of det[d_1 d_2 d_3] at home (the working assembly mode)."""
-    home = robot.home
-    return float(np.sign(np.linalg.det(forearm_vectors(robot, home, inverse_kinematics(robot, home)))))
+    """True where the platform centre can be at ``P`` (..., 3) (m): ``kinematics.reachability``, the rule
+    every command's refusal uses. Shape (...)."""
+    return reachability(robot, P)[0] == 0
 
 
 def workspace_grid(robot: Robot, points_per_reach: int = EXTENT_POINTS_PER_REACH):

@@ -11,8 +11,12 @@ pipeline module can import it without a cycle.
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from study.errors import VariantError
 
@@ -42,20 +46,50 @@ QUANTITY_METRICS = {
 COMMON_METRICS = ("max_platform_error", "max_platform_angle", "max_residual")
 
 
+#: Every metric a tolerance may be declared for.
+ALL_METRICS = tuple(m for ms in QUANTITY_METRICS.values() for m in ms) + COMMON_METRICS
+
+
 def compared_metrics(quantities: tuple[str, ...]) -> tuple[str, ...]:
     """The regression-compared metrics of a pipeline computing ``quantities``."""
     return tuple(m for q in quantities for m in QUANTITY_METRICS[q]) + COMMON_METRICS
 
 
+#: How a metric reproduces, which decides how the regression compares it (``Tolerance.kind``).
+VALUE = "value"  # deterministic to roundoff: |new - old| within atol + rtol |old| (+ the measured spread)
+SOLVER = "solver"  # it sits at a solver's stopping tolerance: atol is that tolerance, moved to the metric's
+#                    units from the pipeline's own Options (``Tolerance.of_case``), + the measured spread
+CHAOTIC = "chaotic"  # a diverging or chaotic computation: only its status and order of magnitude reproduce
+KINDS = (VALUE, SOLVER, CHAOTIC)
+
+
 @dataclass(frozen=True)
 class Tolerance:
-    """A value drifts when ``|new - old| > atol + rtol |old|``."""
+    """A value drifts when ``|new - old| > atol + rtol |old|`` (plus the regression's multiple of the
+    spread measured when the baseline was written, ``study.experiments.regress``).
+
+    ``kind`` is ``VALUE``, ``SOLVER`` or ``CHAOTIC``. A ``SOLVER`` tolerance may give its absolute part per
+    case: ``of_case(row)`` (the metrics row: its ``dt``, peaks) replaces ``atol``. A ``CHAOTIC`` metric is
+    compared by order of magnitude: ``|log10 |new| - log10 |old|| <= decades`` (values both at or below
+    ``atol`` count as equal), never by value."""
 
     atol: float
     rtol: float = 0.0
+    kind: str = VALUE
+    of_case: Callable[[Mapping], float] | None = field(default=None, compare=False)
+    decades: float = 1.0
 
-    def allowed(self, old: float) -> float:
-        return self.atol + self.rtol * abs(old)
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown tolerance kind {self.kind!r}; known: {', '.join(KINDS)}")
+
+    def allowed(self, old: float, case: Mapping | None = None) -> float:
+        """The allowed |new - old| (declared part only) of a metric whose baseline value is ``old``."""
+        atol = self.atol
+        if self.of_case is not None and case is not None:
+            per_case = float(self.of_case(case))
+            atol = per_case if math.isfinite(per_case) else atol  # a case without the peaks it scales by
+        return atol + self.rtol * abs(old)
 
 
 def absolute(theta: float, omega: float, alpha: float = 0.0, tau: float = 0.0,
@@ -73,8 +107,13 @@ def absolute(theta: float, omega: float, alpha: float = 0.0, tau: float = 0.0,
 
 def relative(rtol: float, atol: float) -> dict[str, Tolerance]:
     """The same relative tolerance (with an absolute floor) for every metric."""
-    metrics = [m for ms in QUANTITY_METRICS.values() for m in ms] + list(COMMON_METRICS)
-    return {m: Tolerance(atol, rtol) for m in metrics}
+    return {m: Tolerance(atol, rtol) for m in ALL_METRICS}
+
+
+def chaotic(floor: float, decades: float = 1.0) -> dict[str, Tolerance]:
+    """Every metric of a chaotic computation: compared by order of magnitude (``decades``) only, values
+    at or below ``floor`` counting as equal."""
+    return {m: Tolerance(floor, kind=CHAOTIC, decades=decades) for m in ALL_METRICS}
 
 
 @dataclass(frozen=True)
@@ -90,6 +129,33 @@ class Accuracy:
     rel_omega: float | None = None
     rel_alpha: float | None = None
     rel_tau: float | None = None
+    #: A promise that grows with the path's conditioning, per quantity: (quantity, k, p) states
+    #: |dq| <= k eps cond^p (theta, rad) or k eps cond^p x the chain's peak |q| (omega, alpha, tau), eps the
+    #: float64 machine epsilon and cond the path's largest cond(dtheta/dP); the bound that holds is the
+    #: larger of this and the fixed abs_/rel_ one (``bound``).
+    cond_scaled: tuple[tuple[str, float, float], ...] = ()
+
+    def bound(self, quantity: str, cond: float = 1.0, peak=None):
+        """The promise for ``quantity`` on a path of condition ``cond``, with the chains' peaks ``peak``
+        ((3,) or scalar; needed for relative bounds): a scalar or (3,) array, or None if nothing is stated."""
+        eps = float(np.finfo(float).eps)
+        candidates = []
+        if getattr(self, "abs_" + quantity, None) is not None:
+            candidates.append(np.asarray(getattr(self, "abs_" + quantity), dtype=float))
+        relative = getattr(self, "rel_" + quantity, None) if quantity != "theta" else None
+        if relative is not None and peak is not None:
+            candidates.append(relative * np.asarray(peak, dtype=float))
+        for name, k, power in self.cond_scaled:
+            if name != quantity:
+                continue
+            scaled = k * eps * float(cond) ** power
+            if quantity == "theta":
+                candidates.append(np.asarray(scaled))
+            elif peak is not None:
+                candidates.append(scaled * np.asarray(peak, dtype=float))
+        if not candidates:
+            return None
+        return np.maximum.reduce(np.broadcast_arrays(*candidates))
 
     def text(self) -> str:
         units = {"theta": "rad", "omega": "rad/s", "alpha": "rad/s^2", "tau": "N m"}
@@ -97,6 +163,8 @@ class Accuracy:
                  if getattr(self, "abs_" + q, None) is not None]
         parts += [f"|d{q}| < {getattr(self, 'rel_' + q):g} of peak" for q in ("omega", "alpha", "tau")
                   if getattr(self, "rel_" + q) is not None]
+        parts += [f"|d{q}| < {k:g} eps cond^{p:g}" + ("" if q == "theta" else " of peak") + " if larger"
+                  for q, k, p in self.cond_scaled]
         return ", ".join(parts) or "none stated"
 
 
