@@ -196,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     control.add_argument("--motion-law", default=None, help="motion law of the path (the --law of other commands)")
     control.add_argument("--plant", default="reference", help="plant: reference (exact forward dynamics) or pinocchio")
     control.add_argument("--model", default="reference", metavar="NAME[:KEY=VALUE]",
-                         help="controller model: reference, simplified[:rods=...], lumped-mass[:split=...], gravity, none")
+                         help="controller model: reference, simplified[:rod_mass=...], lumped-mass[:split=...], gravity, none")
     control.add_argument("--bandwidth", type=float, default=20.0, help="natural frequency of the error dynamics (Hz)")
     control.add_argument("--damping", type=float, default=1.0, help="damping ratio of the error dynamics")
     control.add_argument("--rate", type=float, default=1000.0, help="controller sampling rate (Hz)")

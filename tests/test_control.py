@@ -69,7 +69,7 @@ def test_simplified_per_state_torque_matches_the_closed_form(robot, cycle, rods)
     # state against the reference's virtual power in three angles: the same mass model (rods lumped = the
     # reference with rods, rods ignored = without), two formulations. Tolerance 1e-9 of the peak torque:
     # the 66 x 66 solve carries cond(C_qd) ~ 1e3 times roundoff.
-    model = control.controller_model("simplified", {"rods": rods}, robot, cycle.position[0])
+    model = control.controller_model("simplified", {"rod_mass": rods}, robot, cycle.position[0])
     theta, omega, alpha, P, V, A = _states(robot, cycle)
     expected = reference_torques(robot, P, V, A, theta, omega, alpha, rods=rods == "lumped").tau
     got = np.array([model.torque(*s) for s in zip(theta, omega, alpha)])
@@ -165,13 +165,13 @@ def test_model_error_parsing(robot):
     changed = control.with_model_error(robot, {"forearm_mass": 0.2})
     assert math.isclose(changed.inertia.forearm_mass, 1.2 * robot.inertia.forearm_mass)
     assert changed.inertia.platform_mass == robot.inertia.platform_mass
-    assert control.parse_model("simplified:rods=ignored") == ("simplified", {"rods": "ignored"})
+    assert control.parse_model("simplified:rod_mass=ignored") == ("simplified", {"rod_mass": "ignored"})
     assert control.parse_model("lumped-mass") == ("lumped-mass", {"split": "half"})
 
 
 @pytest.mark.parametrize("flags", [
     ["--bandwidth", "0"], ["--bandwidth", "-5"], ["--bandwidth", "nan"], ["--damping", "inf"], ["--damping", "0"],
-    ["--rate", "-1"], ["--model", "magic"], ["--model", "simplified:rods=maybe"], ["--plant", "mujoco-x"],
+    ["--rate", "-1"], ["--model", "magic"], ["--model", "simplified:rod_mass=maybe"], ["--plant", "mujoco-x"],
     ["--law", "bang-bang"], ["--model-error", "forearm_mass=abc"], ["--model-error", "gravity=+10%"],
     ["--model-error", "forearm_mass=-100%"],
 ])
@@ -189,7 +189,7 @@ def test_pinocchio_plant_agrees_with_the_reference_plant(robot, line):
     # tree closed by six ball joints): the same controller must track alike. Each plant promises its arm
     # angles to 1e-9 rad or better against tracking errors of ~1e-4 rad here, so the two tracking errors
     # agree to 1e-4 relative at least (measured 1.7e-11 on the 0.5 s cycle)
-    runs = [control.simulate(robot, line, "simplified:rods=ignored", plant=plant) for plant in control.PLANTS]
+    runs = [control.simulate(robot, line, "simplified:rod_mass=ignored", plant=plant) for plant in control.PLANTS]
     assert all(r.status == "ok" for r in runs), [r.message for r in runs]
     errors = [r.summary()["max_position_error"] for r in runs]
     assert abs(errors[1] / errors[0] - 1.0) < 1e-4

@@ -56,7 +56,7 @@ def test_demands_signs_on_a_short_line(robot):
     frame = sizing.demands(robot, line).set_index(["model", "chain"])
     # the simplified model with the rods lumped is the reference's mass model in another formulation:
     # every figure within 1e-9 (its torques' stated accuracy is 1e-6 of peak; measured 1e-12)
-    exact = frame.loc["simplified:rods=lumped"]
+    exact = frame.loc["simplified:rod_mass=lumped"]
     for key in sizing.FIGURES:
         assert np.max(np.abs(exact[f"{key}_error"])) < 1e-9
     # kinematics are exact in every model: the peak speed has no error
@@ -64,7 +64,7 @@ def test_demands_signs_on_a_short_line(robot):
     # leaving the rods' mass out can only lower the torque the arms need against the same motion (a mass
     # lost on every point of the path): peak and RMS under-estimated, by less than the rods' share of the
     # moving mass (6 x 0.02 kg of about 2.8 kg: 4.3 %, bound 10 %)
-    ignored = frame.loc["simplified:rods=ignored"]
+    ignored = frame.loc["simplified:rod_mass=ignored"]
     assert np.all(ignored["rms_tau_error"] < 0) and np.all(ignored["rms_tau_error"] > -0.10)
 
 
@@ -122,15 +122,15 @@ def test_size_cli_without_unit(tmp_path, capsys):
 
 def test_mass_sensitivity_on_a_robot_without_rods():
     # The RL5-1450 has no connecting rods (rod_mass 0): leaving them out changes nothing, so every figure
-    # of simplified:rods=ignored equals the reference's (1e-9: the simplified model's torques to roundoff)
+    # of simplified:rod_mass=ignored equals the reference's (1e-9: the simplified model's torques to roundoff)
     # at every mass of the sweep; its rod_mass is not varied (zero); the payload rows carry the kg.
     options = sizing.SensitivityOptions(robots=("rl5_1450",), factors=(2.0,), payload_fractions=(1.0,),
                                         path=PathSpec(kind="line", law="cycloidal", distance=0.1, duration=0.1),
-                                        tracking=("simplified:rods=ignored",))
+                                        tracking=("simplified:rod_mass=ignored",))
     frame = sizing.mass_sensitivity(options)
     assert set(frame["varied"]) == {"nominal", "arm_mass", "arm_inertia", "forearm_mass", "platform_mass", "payload"}
     assert frame.loc[frame["varied"] == "payload", "value"].unique().tolist() == [sizing.RATED_PAYLOAD["rl5_1450"]]
-    ignored = frame[frame["model"] == "simplified:rods=ignored"]
+    ignored = frame[frame["model"] == "simplified:rod_mass=ignored"]
     assert np.max(np.abs(ignored[["peak_tau_error", "rms_tau_error"]].to_numpy())) < 1e-9
     assert np.all(np.isfinite(ignored["max_tracking_error"])) and np.all(ignored["max_tracking_error"] > 0)
     assert frame.loc[frame["model"] == "reference", "max_tracking_error"].isna().all()  # not tracked

@@ -67,7 +67,7 @@ LAWS = ("computed-torque", "feedforward")
 #: Controller models and their variants (the first value of each is the default).
 MODELS: dict[str, dict[str, tuple[str, ...]]] = {
     "reference": {},
-    "simplified": {"rods": ("lumped", "ignored")},
+    "simplified": {"rod_mass": ("lumped", "ignored")},
     "lumped-mass": {"split": ("half", "two-thirds")},
     "gravity": {},
     "none": {},
@@ -152,7 +152,7 @@ class ControlOptions:
 # Model choice and model error
 # ---------------------------------------------------------------------------------------------------------
 def parse_model(text: str) -> tuple[str, dict[str, str]]:
-    """``"simplified:rods=ignored"`` -> ("simplified", {"rods": "ignored"}), defaults filled in;
+    """``"simplified:rod_mass=ignored"`` -> ("simplified", {"rod_mass": "ignored"}), defaults filled in;
     VariantError naming the input for an unknown model, key or value."""
     name, _, rest = str(text).partition(":")
     if name not in MODELS:
@@ -333,7 +333,7 @@ def controller_model(name: str, variant: dict, robot: Robot, P0: np.ndarray) -> 
     if name == "reference":
         return _Reference(robot)
     if name == "simplified":
-        return _Simplified(robot, variant["rods"], P0)
+        return _Simplified(robot, variant["rod_mass"], P0)
     if name == "lumped-mass":
         return _Lumped(robot, variant["split"])
     if name == "gravity":
@@ -564,7 +564,7 @@ def simulate(robot: Robot, trajectory: Trajectory, model: str = "reference", law
     trajectory : Trajectory
         A line or the cycle (its law is evaluated at any time: ``forward.path_motion``).
     model : str
-        ``MODELS`` name with optional variants, e.g. ``simplified:rods=ignored``.
+        ``MODELS`` name with optional variants, e.g. ``simplified:rod_mass=ignored``.
     law : str
         ``computed-torque`` or ``feedforward``.
     model_error : dict, optional
@@ -700,7 +700,7 @@ def format_summary(result: ControlResult) -> str:
 
 
 #: Controller models of the tracking table (``tracking_under_model_error``).
-TRACKING_MODELS = ("reference", "simplified:rods=ignored", "lumped-mass:split=half", "lumped-mass:split=two-thirds",
+TRACKING_MODELS = ("reference", "simplified:rod_mass=ignored", "lumped-mass:split=half", "lumped-mass:split=two-thirds",
                    "gravity", "none")
 
 

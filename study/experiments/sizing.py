@@ -33,8 +33,8 @@ from study.errors import ParameterError, StudyError
 #: The models sized against the reference: (label, pipeline, variant).
 MODELS: tuple[tuple[str, str, dict], ...] = (
     ("reference", "loop-closure", {}),
-    ("simplified:rods=lumped", "simplified", {"rods": "lumped"}),
-    ("simplified:rods=ignored", "simplified", {"rods": "ignored"}),
+    ("simplified:rod_mass=lumped", "simplified", {"rod_mass": "lumped"}),
+    ("simplified:rod_mass=ignored", "simplified", {"rod_mass": "ignored"}),
     ("lumped-mass:split=half", "lumped-mass", {"split": "half"}),
     ("lumped-mass:split=two-thirds", "lumped-mass", {"split": "two-thirds"}),
 )
@@ -200,7 +200,7 @@ class SensitivityOptions:
     factors: tuple[float, ...] = (0.5, 2.0)
     payload_fractions: tuple[float, ...] = (0.5, 1.0)
     path: PathSpec = PathSpec(kind="cycle", law="cycloidal", duration=0.5)
-    tracking: tuple[str, ...] = ("reference", "simplified:rods=ignored", "lumped-mass:split=half",
+    tracking: tuple[str, ...] = ("reference", "simplified:rod_mass=ignored", "lumped-mass:split=half",
                                  "lumped-mass:split=two-thirds")
 
 
