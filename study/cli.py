@@ -244,6 +244,7 @@ def cmd_control(args) -> int:
     from study.experiments import control
     from study.delta.library import load as load_robot
     from study.io import atomic_paths, check_output, dump_csv, dump_json
+    from study.pipelines import study_packages
     from study.provenance import provenance
 
     options = control.ControlOptions(rate=args.rate, bandwidth=args.bandwidth, damping=args.damping,
@@ -270,7 +271,7 @@ def cmd_control(args) -> int:
             dump_csv(result.to_frame(), csv_tmp)
             dump_json({"plant": result.plant, "model": result.model, "law": result.law, "status": result.status,
                        "message": result.message, "summary": result.summary(), "options": result.options,
-                       "robot": robot.to_dict(), "provenance": provenance()}, json_tmp)
+                       "robot": robot.to_dict(), "provenance": provenance(study_packages())}, json_tmp)
     if result.status != "ok":
         print(f"warning: control: {result.status}: {result.message}", file=sys.stderr)
     return 0
@@ -347,7 +348,7 @@ def cmd_simulate(args) -> int:
     from study.experiments.cases import path_fields
     from study.io import atomic_paths, check_output, dump_csv, dump_json
     from study.experiments.cases import parse_variants
-    from study.pipelines import get_spec, run_pipeline
+    from study.pipelines import get_spec, run_pipeline, study_packages
     from study.provenance import provenance
 
     if not args.out.endswith(".csv"):
@@ -375,7 +376,7 @@ def cmd_simulate(args) -> int:
             "message": result.message, "torque": args.torque,
             "path": {**path_fields(_path_spec(args)), "units": "deg for plan and elevation, else SI"},
             "robot": robot.to_dict(), "options": result.options, "setup_seconds": result.setup_seconds,
-            "us_per_sample": result.us_per_sample, "provenance": provenance()}
+            "us_per_sample": result.us_per_sample, "provenance": provenance(study_packages())}
     with atomic_paths(out_csv, out_json) as (csv_tmp, json_tmp):
         dump_csv(result.to_frame(), csv_tmp)
         dump_json(meta, json_tmp)

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from study.cli import main
-from study.delta.dynamics import arm_accelerations, reference_torques
+from study.delta.dynamics import reference_torques
+from study.delta.kinematics import arm_accelerations
 from study.delta.kinematics import arm_rates, inverse_kinematics
 from study.delta.library import load
 from study.delta.trajectory import PathSpec

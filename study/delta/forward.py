@@ -48,9 +48,9 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from numba import njit
 
-from study.delta.dynamics import arm_accelerations, reference_torques, require_inertia
+from study.delta.dynamics import reference_torques, require_inertia
 from study.errors import ParameterError, UnreachableError
-from study.delta.kinematics import SINGULAR_TOLERANCE, arm_rates, inverse_kinematics
+from study.delta.kinematics import SINGULAR_TOLERANCE, arm_accelerations, arm_rates, inverse_kinematics
 from study.delta.robot import E_Z, Robot
 from study.delta.trajectory import TRAPEZOID_ACCEL_FRACTION, Trajectory, direction, motion_law
 

@@ -58,7 +58,7 @@ import pandas as pd
 from study.delta import forward as fwd
 from study.delta.dynamics import platform_jacobian, require_inertia
 from study.delta.kinematics import forearm_vectors
-from study.delta.robot import E_Z, INERTIA_UNITS, Robot
+from study.delta.robot import E_Z, Robot
 from study.delta.trajectory import Trajectory
 from study.errors import ParameterError, StudyError, UnreachableError, VariantError
 
