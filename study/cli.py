@@ -1,5 +1,5 @@
 """The command-line face of the study: ``delta-study run | describe | pipelines | bench | table | sweep | paper
-| convergence | report | html | stale | regress | baseline``.
+| convergence | report | html | stale | regress | baseline | control | size``.
 
 Degrees exist only here (plan and elevation angles); everything handed to the package is SI. Every
 error is one line on stderr (``error: ...``) and a non-zero exit; output files are written atomically.
@@ -187,7 +187,94 @@ def build_parser() -> argparse.ArgumentParser:
     baseline.add_argument("--reason", required=True, help="why the baseline changes (kept in its manifest)")
     baseline.add_argument("--jobs", type=int, default=1)
     baseline.add_argument("--robot", default=None)
+    # closed-loop control (study.experiments.control): --law is the control law here, the path's motion
+    # law is --motion-law
+    control = sub.add_parser("control", help="closed loop: a controller on one model driving the exact plant",
+                             conflict_handler="resolve")
+    _add_path_args(control)
+    control.add_argument("--law", default="computed-torque", help="control law: computed-torque or feedforward")
+    control.add_argument("--motion-law", default=None, help="motion law of the path (the --law of other commands)")
+    control.add_argument("--plant", default="reference", help="plant: reference (exact forward dynamics) or pinocchio")
+    control.add_argument("--model", default="reference", metavar="NAME[:KEY=VALUE]",
+                         help="controller model: reference, simplified[:rod_mass=...], lumped-mass[:split=...], gravity, none")
+    control.add_argument("--bandwidth", type=float, default=20.0, help="natural frequency of the error dynamics (Hz)")
+    control.add_argument("--damping", type=float, default=1.0, help="damping ratio of the error dynamics")
+    control.add_argument("--rate", type=float, default=1000.0, help="controller sampling rate (Hz)")
+    control.add_argument("--torque-limit", type=float, default=None, help="clip |tau| per arm (N m)")
+    control.add_argument("--model-error", action="append", default=[], metavar="KEY=+20%",
+                         help="a mass of [inertia] changed in the controller's robot only")
+    control.add_argument("--out", default=None, help="output CSV (a provenance file FILE.json beside)")
+
+    # motor sizing (study.experiments.sizing)
+    size = sub.add_parser("size", help="motor sizing: each torque model's demands per chain, the fastest cycle")
+    _add_path_args(size)
+    size.add_argument("--no-fastest", action="store_true", help="skip the fastest-cycle search ([motors])")
+    size.add_argument("--out", default=None, help="output CSV of the demands per model and chain")
     return parser
+
+
+def cmd_size(args) -> int:
+    from study.experiments import sizing
+    from study.io import check_output, write_csv
+
+    if args.out is not None:
+        if not args.out.endswith(".csv"):
+            raise StudyError(f"--out must name a .csv file, got {args.out!r}")
+        check_output(args.out)
+    robot = _robot(args)
+    spec = _path_spec(args)
+    frame = sizing.demands(robot, spec.trajectory(robot))
+    cycles = None
+    if robot.motors is not None and not args.no_fastest:
+        cycles = sizing.fastest_cycles(robot, spec)  # a cycle the motors cannot hold: one line, no file
+    print(sizing.format_demands(frame))
+    if cycles is not None:
+        print(f"fastest cycle the motors allow (peak {robot.motors.peak_torque:g} N m, RMS "
+              f"{robot.motors.rms_torque:g} N m, {robot.motors.top_speed:g} rad/s):")
+        for row in cycles.itertuples():
+            print(f"  {row.model:30s} {row.fastest_cycle:9.4f} s  {100 * row.fastest_cycle_error:+6.2f} %")
+    if args.out is not None:
+        write_csv(frame, args.out)
+    return 0
+
+
+def cmd_control(args) -> int:
+    from argparse import Namespace
+
+    from study.experiments import control
+    from study.delta.library import load as load_robot
+    from study.io import atomic_paths, check_output, dump_csv, dump_json
+    from study.pipelines import study_packages
+    from study.provenance import provenance
+
+    options = control.ControlOptions(rate=args.rate, bandwidth=args.bandwidth, damping=args.damping,
+                                     torque_limit=args.torque_limit)
+    model_error = control.parse_model_error(args.model_error)
+    control.parse_model(args.model)
+    if args.law not in control.LAWS or args.plant not in control.PLANTS:
+        bad = ("--law", args.law, control.LAWS) if args.law not in control.LAWS else ("--plant", args.plant, control.PLANTS)
+        raise StudyError(f"{bad[0]} {bad[1]!r} unknown; known: {', '.join(bad[2])}")
+    targets = []
+    if args.out is not None:
+        if not args.out.endswith(".csv"):
+            raise StudyError(f"--out must name a .csv file, got {args.out!r}")
+        targets = [args.out, args.out[:-4] + ".json"]
+        for target in targets:
+            check_output(target)
+    robot = load_robot(args.robot)  # the payload goes to the plant only
+    spec = _path_spec(Namespace(**{**vars(args), "law": args.motion_law}))
+    result = control.simulate(robot, spec.trajectory(robot), args.model, args.law, options, model_error,
+                              args.payload, args.plant)
+    print(control.format_summary(result))
+    if targets:
+        with atomic_paths(*targets) as (csv_tmp, json_tmp):
+            dump_csv(result.to_frame(), csv_tmp)
+            dump_json({"plant": result.plant, "model": result.model, "law": result.law, "status": result.status,
+                       "message": result.message, "summary": result.summary(), "options": result.options,
+                       "robot": robot.to_dict(), "provenance": provenance(study_packages())}, json_tmp)
+    if result.status != "ok":
+        print(f"warning: control: {result.status}: {result.message}", file=sys.stderr)
+    return 0
 
 
 def _trajectory(args, robot):
@@ -261,7 +348,7 @@ def cmd_simulate(args) -> int:
     from study.experiments.cases import path_fields
     from study.io import atomic_paths, check_output, dump_csv, dump_json
     from study.experiments.cases import parse_variants
-    from study.pipelines import get_spec, run_pipeline
+    from study.pipelines import get_spec, run_pipeline, study_packages
     from study.provenance import provenance
 
     if not args.out.endswith(".csv"):
@@ -289,7 +376,7 @@ def cmd_simulate(args) -> int:
             "message": result.message, "torque": args.torque,
             "path": {**path_fields(_path_spec(args)), "units": "deg for plan and elevation, else SI"},
             "robot": robot.to_dict(), "options": result.options, "setup_seconds": result.setup_seconds,
-            "us_per_sample": result.us_per_sample, "provenance": provenance()}
+            "us_per_sample": result.us_per_sample, "provenance": provenance(study_packages())}
     with atomic_paths(out_csv, out_json) as (csv_tmp, json_tmp):
         dump_csv(result.to_frame(), csv_tmp)
         dump_json(meta, json_tmp)
@@ -518,7 +605,8 @@ def cmd_report(args) -> int:
 COMMANDS = {"run": cmd_run, "describe": cmd_describe, "pipelines": cmd_pipelines, "robots": cmd_robots,
             "simulate": cmd_simulate, "maps": cmd_maps, "bench": cmd_bench,
             "table": cmd_table, "sweep": cmd_sweep, "paper": cmd_paper, "convergence": cmd_convergence,
-            "report": cmd_report, "html": cmd_html, "stale": cmd_stale, "regress": cmd_regress, "baseline": cmd_baseline}
+            "report": cmd_report, "html": cmd_html, "stale": cmd_stale, "regress": cmd_regress, "baseline": cmd_baseline,
+            "control": cmd_control, "size": cmd_size}
 
 
 EXIT_INTERNAL = 3  # a bug of ours, not the user's input
