@@ -95,6 +95,11 @@ MOTION_CHOICES = ("loop-closure", "simplified", "exudyn", "mujoco")
 TORQUE_CHOICES = ("loop-closure", "simplified", "simplified:rod_mass=ignored", "exudyn",
                   "mujoco:drive=arms,method=projected", "lumped-mass", "lumped-mass:split=two-thirds")
 PAYLOADS = (0.0, 2.0)
+#: The forward-dynamics study: every engine driven by the reference torques along the path's law (the
+#: reference's own forward dynamics, Pinocchio, MuJoCo's arm-actuated robot, Exudyn's typical model with
+#: its rods), and Pinocchio's inverse dynamics, a fourth formulation of the torques.
+FORWARD_CHOICES = ("loop-closure:mode=forward", "pinocchio", "pinocchio:mode=forward",
+                   "mujoco:mode=forward,drive=arms", "exudyn:mode=forward")
 
 PRESETS = {
     "report": Preset("report", (
@@ -115,8 +120,10 @@ PRESETS = {
         Block((*line_paths(list(_degrees(0, 360, 90)), [45.0], **REST_TO_REST), PathSpec(plan=45.0, **CYCLE))),
         Block((*line_paths([45.0], [45.0], **REST_TO_REST), PathSpec(plan=45.0, **CYCLE)), TORQUE_CHOICES,
               PAYLOADS),
+        Block((*line_paths([45.0], [45.0], **REST_TO_REST), PathSpec(plan=45.0, **CYCLE)), FORWARD_CHOICES),
     ), note="the CI regression: constant lines plan 0..330 every 30 deg at elevation 45, cycloidal lines every "
-            "90 deg and one cycle for every choice, and the torque pipelines with payloads 0 and 2 kg"),
+            "90 deg and one cycle for every choice, the torque pipelines with payloads 0 and 2 kg, and the "
+            "forward-dynamics choices on one cycloidal line and the cycle"),
 }
 
 
