@@ -294,11 +294,32 @@ def _pipeline_and_variant(args) -> tuple[str, dict[str, str]]:
     return choice.name, {**dict(choice.overrides), **extra}
 
 
-def cmd_run(args) -> int:
+def _write_run(args, result, robot, out_csv: str, out_json: str, **facts) -> int:
+    """A run's samples (CSV) and its metadata (JSON: pipeline, variant, status, path, robot, options,
+    timings, provenance, and ``facts``), both files or neither: renamed into place only once both are
+    written. A non-ok status is a warning on stderr."""
     from study.experiments.cases import path_fields
-    from study.io import atomic_paths, check_output, dump_csv, dump_json
-    from study.pipelines import run_pipeline, study_packages
+    from study.io import atomic_paths, dump_csv, dump_json
+    from study.pipelines import study_packages
     from study.provenance import provenance
+
+    meta = {"pipeline": result.pipeline, "variant": result.variant, "status": result.status,
+            "message": result.message, **facts,
+            "path": {**path_fields(_path_spec(args)), "units": "deg for plan and elevation, else SI"},
+            "robot": robot.to_dict(), "options": result.options, "setup_seconds": result.setup_seconds,
+            "us_per_sample": result.us_per_sample, "provenance": provenance(study_packages())}
+    with atomic_paths(out_csv, out_json) as (csv_tmp, json_tmp):
+        dump_csv(result.to_frame(), csv_tmp)
+        dump_json(meta, json_tmp)
+    if result.status != "ok":
+        print(f"warning: {result.pipeline} [{result.variant_label}]: {result.status}: {result.message}",
+              file=sys.stderr)
+    return 0
+
+
+def cmd_run(args) -> int:
+    from study.io import check_output
+    from study.pipelines import run_pipeline
 
     if not args.out.endswith(".csv"):
         raise StudyError(f"--out must name a .csv file, got {args.out!r}")
@@ -309,19 +330,7 @@ def cmd_run(args) -> int:
     trajectory = _trajectory(args, robot)
     name, variant = _pipeline_and_variant(args)
     result = run_pipeline(name, robot, trajectory, variant)
-    meta = {"pipeline": result.pipeline, "variant": result.variant, "status": result.status,
-            "message": result.message,
-            "path": {**path_fields(_path_spec(args)), "units": "deg for plan and elevation, else SI"},
-            "robot": robot.to_dict(), "options": result.options, "setup_seconds": result.setup_seconds,
-            "us_per_sample": result.us_per_sample, "provenance": provenance(study_packages())}
-    # Both files or neither: the two are renamed into place only once both are written.
-    with atomic_paths(out_csv, out_json) as (csv_tmp, json_tmp):
-        dump_csv(result.to_frame(), csv_tmp)
-        dump_json(meta, json_tmp)
-    if result.status != "ok":
-        print(f"warning: {result.pipeline} [{result.variant_label}]: {result.status}: {result.message}",
-              file=sys.stderr)
-    return 0
+    return _write_run(args, result, robot, out_csv, out_json)
 
 
 #: The options object of each pipeline with a forward mode (module, class), for ``simulate``.
@@ -345,11 +354,9 @@ def cmd_simulate(args) -> int:
     import importlib
 
     from study.delta.forward import read_torque_csv
-    from study.experiments.cases import path_fields
-    from study.io import atomic_paths, check_output, dump_csv, dump_json
     from study.experiments.cases import parse_variants
-    from study.pipelines import get_spec, run_pipeline, study_packages
-    from study.provenance import provenance
+    from study.io import check_output
+    from study.pipelines import get_spec, run_pipeline
 
     if not args.out.endswith(".csv"):
         raise StudyError(f"--out must name a .csv file, got {args.out!r}")
@@ -372,18 +379,7 @@ def cmd_simulate(args) -> int:
     robot = _robot(args)
     trajectory = _trajectory(args, robot)
     result = run_pipeline(args.pipeline, robot, trajectory, variant, options)
-    meta = {"pipeline": result.pipeline, "variant": result.variant, "status": result.status,
-            "message": result.message, "torque": args.torque,
-            "path": {**path_fields(_path_spec(args)), "units": "deg for plan and elevation, else SI"},
-            "robot": robot.to_dict(), "options": result.options, "setup_seconds": result.setup_seconds,
-            "us_per_sample": result.us_per_sample, "provenance": provenance(study_packages())}
-    with atomic_paths(out_csv, out_json) as (csv_tmp, json_tmp):
-        dump_csv(result.to_frame(), csv_tmp)
-        dump_json(meta, json_tmp)
-    if result.status != "ok":
-        print(f"warning: {result.pipeline} [{result.variant_label}]: {result.status}: {result.message}",
-              file=sys.stderr)
-    return 0
+    return _write_run(args, result, robot, out_csv, out_json, torque=args.torque)
 
 
 def cmd_describe(args) -> int:

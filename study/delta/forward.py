@@ -248,7 +248,6 @@ def _terms(model: _Model, theta: np.ndarray, omega: np.ndarray | None):
         M = diag(I_arm + S_bb L^2) + S_bc (E + E') + (3 S_cc + m_p) G'G,   row i of E: db_i' G,
         h_i = db_i . (S_bb q_i + S_bc r) - m_arm c_arm g cos(theta_i),   h += G' (S_bc sum_i q_i + (3 S_cc + m_p) r).
     """
-    n = theta.shape[0]
     P = _forward_kinematics(model, theta)
     c, s = np.cos(theta)[..., None], np.sin(theta)[..., None]
     db = model.L * (-s * model.e_r - c * E_Z)  # (n, 3, 3) [state, chain, xyz]

@@ -41,7 +41,6 @@ along a path (``conditioning``, ``check_reachable``): see those functions.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

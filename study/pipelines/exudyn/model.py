@@ -36,7 +36,6 @@ gravity act on the forearm's axis), so the dynamic solver needs no extra device 
 from __future__ import annotations
 
 import math
-import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 

@@ -36,7 +36,6 @@ for raw rates, ``inaccurate``, with one line, when the promise (``Options.abs_th
 from __future__ import annotations
 
 import math
-import time
 
 import exudyn as exu
 import numpy as np

@@ -285,7 +285,6 @@ def run_arms(robot: Robot, trajectory: Trajectory, variant: dict, options: Optio
     qpos = np.empty((n, m.nq))
     cond = np.empty(n)
     rank = np.empty(n, dtype=int)
-    residual = np.empty(n)
     gaps = np.empty(n)
     inverse_residual = np.empty(n)
     for k in range(n):

@@ -29,7 +29,6 @@ import numpy as np
 from study.delta.dynamics import require_inertia
 from study.delta.forward import (PathTorque, _nodes, _stage_times, _steps_per_piece, estimate_status,
                                  torque_label)
-from study.delta.kinematics import forearm_vectors
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
 from study.errors import ParameterError
