@@ -120,10 +120,10 @@ def test_figures_read_the_maps_and_quote_them(tiny_maps, tmp_path):
     inside = workspace[(workspace.slice == "horizontal") & workspace.reachable]
     summary = data["robots"]["d3s800"]["slices"]["horizontal"]
     assert summary["cond_max"] == inside.cond.max() and summary["reachable_points"] == len(inside)
-    assert f"{summary['cond_min']:.3g}" in fig9_workspace.caption(data)
+    assert f"{summary['cond_min']:.3g}" in str(fig9_workspace.table(data))
     data10 = fig14_deviation_map.make(results, tmp_path / "figures")
     deviation = pd.read_csv(maps_dir(results, "d3s800").deviation)
     worst = deviation[deviation.slice == "horizontal"].rel_omega_error.max()
     assert data10["robots"]["d3s800"]["slices"]["horizontal"]["rel_max"] == worst
-    assert "D3S-800" in fig14_deviation_map.caption(data10)
+    assert {"D3S-800"} == {row["robot"] for row in fig14_deviation_map.table(data10)}
     assert all((tmp_path / "figures" / f"{n}.png").is_file() for n in ("fig9_workspace", "fig14_deviation_map"))

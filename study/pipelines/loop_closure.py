@@ -48,6 +48,7 @@ def describe(robot: Robot, variant: dict) -> dict:
 
 SPEC = PipelineSpec(
     name="loop-closure", run=run, describe=describe, variants={}, label="loop closure", colour="black",
+    marker="",
     summary="closed-form inverse kinematics and velocity Jacobian (the reference)", reference=True,
     quantities=("theta", "omega", "alpha", "tau"), sources=("study/pipelines/loop_closure.py", "study/delta/kinematics.py", "study/delta/dynamics.py"),
     # closed forms evaluated in floating point: roundoff only

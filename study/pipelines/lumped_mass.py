@@ -44,7 +44,7 @@ from study.errors import VariantError
 from study.delta.kinematics import arm_rates, forearm_vectors, inverse_kinematics
 from study.delta.robot import E_Z, Robot
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import Accuracy, PipelineSpec, absolute
+from study.pipelines.spec import Accuracy, PipelineSpec, Style, absolute
 from study.delta.trajectory import Trajectory
 
 #: Elbow share r of each forearm's mass, by variant value (sources in the module docstring).
@@ -128,6 +128,9 @@ def describe(robot: Robot, variant: dict) -> dict:
 
 SPEC = PipelineSpec(
     name="lumped-mass", run=run, describe=describe, variants=VARIANTS, label="lumped-mass (industry)",
+    marker="D", styles={"split=two-thirds": Style("#808000", "d")},
+    # theta, omega, alpha are the closed form's own (inverse_kinematics, arm_rates, arm_accelerations)
+    from_reference=("theta", "omega", "alpha"),
     colour="tab:olive", summary="the lumped-mass inverse dynamics used for computed-torque control",
     quantities=("theta", "omega", "alpha", "tau"), sources=("study/pipelines/lumped_mass.py", "study/delta/dynamics.py"),
     needs_inertia=True,

@@ -5,7 +5,7 @@ Everything the rest of the study needs to know about a pipeline is here, so that
 declaration: its variant keys and values (the default first), the engine packages its results depend on
 (provenance and cache keys), the source files its results depend on (cache fingerprint), the quantities it
 computes, its stated accuracy (what ``status == "ok"`` promises), its regression tolerances per metric, and
-its display label and colour. This module imports nothing from the registry (``study.pipelines``), so a
+its display: label, and a style (colour and marker) for the default and for every other variant the study draws. This module imports nothing from the registry (``study.pipelines``), so a
 pipeline module can import it without a cycle.
 """
 
@@ -89,6 +89,25 @@ class Accuracy:
 
 
 @dataclass(frozen=True)
+class Style:
+    """How one pipeline-variant is drawn in every figure of the report: a matplotlib colour and marker."""
+
+    colour: str
+    marker: str
+
+
+#: The style of a variant that declares none: grey crosses (the figure tests fail on two of them in one
+#: figure, so an undeclared variant cannot pass unnoticed).
+UNDECLARED = Style("grey", "x")
+
+
+def overrides_key(changed: Mapping[str, str]) -> str:
+    """``flarm=azimuth,solver=lstsq``: a variant's non-default values as in a choice, keys sorted; the key
+    of ``PipelineSpec.styles``."""
+    return ",".join(f"{k}={changed[k]}" for k in sorted(changed))
+
+
+@dataclass(frozen=True)
 class PipelineSpec:
     """Everything the study knows about one pipeline.
 
@@ -105,6 +124,12 @@ class PipelineSpec:
         Each variant key and its allowed values, the default first.
     label, colour : str
         Display name and matplotlib colour of the default variant.
+    marker : str
+        Matplotlib marker of the default variant ("" for none).
+    styles : mapping of str to Style
+        The style of every other variant the study draws, keyed by its non-default values as in a choice
+        (``overrides_key``: ``"flarm=azimuth,solver=lstsq"``). Colours are distinct over the whole study
+        (a test checks every registered pipeline), so no figure can show two series in one colour.
     summary : str
         One line: what the pipeline is.
     quantities : tuple of str
@@ -126,6 +151,10 @@ class PipelineSpec:
         pipeline does not define.
     needs_inertia : bool
         It refuses a robot without a mass model (a torque-only pipeline).
+    from_reference : tuple of str or callable
+        The quantities (of ``quantities``) a variant does not compute but takes from the closed form or
+        the command it is driven by, or a function of the resolved variant returning them: comparing them
+        with the reference is no test, so the figures do not draw them (``copies_reference``).
     """
 
     name: str
@@ -135,6 +164,8 @@ class PipelineSpec:
     describe: Callable | None = None
     label: str = ""
     colour: str = "grey"
+    marker: str = "o"
+    styles: Mapping[str, Style] = field(default_factory=dict)
     summary: str = ""
     quantities: tuple[str, ...] = ("theta", "omega")
     packages: tuple[str, ...] = ()
@@ -143,6 +174,7 @@ class PipelineSpec:
     reference: bool = field(default=False)
     check: Callable[[Mapping[str, str]], None] | None = None
     needs_inertia: bool = False
+    from_reference: tuple[str, ...] | Callable[[Mapping[str, str]], tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
         unknown = set(self.quantities) - set(QUANTITIES)
@@ -151,6 +183,11 @@ class PipelineSpec:
         missing = set(compared_metrics(self.quantities)) - set(self.tolerances(self.defaults()))
         if missing:  # a forgotten tolerance must not fall back on a default silently
             raise ValueError(f"pipeline {self.name!r}: no regression tolerance for {sorted(missing)}")
+        for key in self.styles:  # a style for a variant that cannot exist, or under a non-canonical key
+            changed = dict(item.split("=", 1) for item in key.split(",")) if key else {}
+            if not changed or self._changed(self.resolve(changed)) != changed or overrides_key(changed) != key:
+                raise ValueError(f"pipeline {self.name!r}: style key {key!r} is not a variant's non-default "
+                                 "values with keys sorted (e.g. 'flarm=azimuth,solver=lstsq')")
 
     def defaults(self) -> dict[str, str]:
         return {key: values[0] for key, values in self.variants.items()}
@@ -170,11 +207,29 @@ class PipelineSpec:
             self.check(resolved)
         return resolved
 
+    def copies_reference(self, variant: Mapping[str, str]) -> tuple[str, ...]:
+        """The quantities the resolved ``variant`` takes from the reference instead of computing them."""
+        return tuple(self.from_reference(variant) if callable(self.from_reference) else self.from_reference)
+
     def stated_accuracy(self, variant: Mapping[str, str]) -> Accuracy | None:
         return self.accuracy(variant) if callable(self.accuracy) else self.accuracy
 
+    def _changed(self, variant: Mapping[str, str]) -> dict[str, str]:
+        defaults = self.defaults()
+        return {k: variant[k] for k in sorted(variant) if variant[k] != defaults.get(k)}
+
     def short_label(self, variant: Mapping[str, str]) -> str:
         """``simplified flarm=azimuth solver=lstsq``: the pipeline and its non-default values only."""
-        defaults = self.defaults()
-        changed = [f"{k}={variant[k]}" for k in sorted(variant) if variant[k] != defaults.get(k)]
-        return " ".join([self.name, *changed])
+        return " ".join([self.name, *(f"{k}={v}" for k, v in self._changed(variant).items())])
+
+    def style(self, variant: Mapping[str, str] | None = None) -> Style:
+        """How the variant (resolved, or its non-default values) is drawn: the default's colour and marker,
+        another variant's declared style, ``UNDECLARED`` for a variant without one."""
+        changed = self._changed(variant or {})
+        if not changed:
+            return Style(self.colour, self.marker)
+        return self.styles.get(overrides_key(changed), UNDECLARED)
+
+    def declares_style(self, variant: Mapping[str, str] | None = None) -> bool:
+        changed = self._changed(variant or {})
+        return not changed or overrides_key(changed) in self.styles

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from study.experiments.cases import N_CHAINS, PipelineChoice
-from study.report.figures import make_all
+from study.report.figures import make_all, table_markdown
 from study.report.figures._common import chain_angles_deg
 from study.report.figures._common import fmt as _fmt
 from study.io import atomic_path, read_metrics
@@ -650,5 +650,5 @@ def _figure_sections(figures: dict) -> list[str]:
             lines += [f"- `{name}`: not drawn, its input is missing ({info['missing']}).", ""]
             continue
         png = Path(info["paths"][0]).name
-        lines += [f"![{name}](figures/{png})", "", info["caption"], ""]
+        lines += [f"![{name}](figures/{png})", "", info["caption"], "", *table_markdown(info.get("table"))]
     return lines

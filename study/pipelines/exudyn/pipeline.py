@@ -94,7 +94,7 @@ from study.errors import SolverError
 from study.delta.kinematics import arm_accelerations, arm_rates, inverse_kinematics
 from study.delta.robot import E_Z, Robot
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import Accuracy, PipelineSpec, absolute, relative
+from study.pipelines.spec import Accuracy, PipelineSpec, Style, absolute, relative
 from study.delta.trajectory import Trajectory
 
 VARIANTS: dict[str, tuple[str, ...]] = {
@@ -1090,6 +1090,7 @@ def _tolerances(variant: dict):
 
 SPEC = PipelineSpec(
     name="exudyn", run=run, describe=describe, variants=VARIANTS, label="Exudyn (typical model)",
+    marker="s", styles={"rods=false": Style("#ff9896", "o"), "velocity=raw": Style("#800000", "v")},
     colour="tab:red", summary="the typical model with connecting rods, in Exudyn",
     quantities=("theta", "omega", "alpha", "tau"), packages=("exudyn",),
     sources=("study/pipelines/exudyn/pipeline.py",),

@@ -105,7 +105,7 @@ from study.pipelines.mujoco.mjcf import ModelSettings, robot_xml
 from study.errors import SolverError
 from study.delta.robot import Robot
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import Accuracy, PipelineSpec, relative
+from study.pipelines.spec import Accuracy, PipelineSpec, Style, relative
 from study.delta.trajectory import Trajectory
 
 VARIANTS: dict[str, tuple[str, ...]] = {
@@ -955,6 +955,11 @@ def stated_accuracy(variant) -> Accuracy:
 
 SPEC = PipelineSpec(
     name="mujoco", run=run, describe=describe, variants=VARIANTS, label="MuJoCo", colour="tab:green",
+    marker="^", styles={"drive=arms": Style("#006d2c", "v"), "drive=arms,method=projected": Style("#98df8a", "o"),
+                        "rods=false": Style("#556b2f", "s")},
+    # projected with the arms driven: theta, omega, alpha are the command's (the reference's), not computed
+    from_reference=lambda variant: (("theta", "omega", "alpha") if variant.get("drive") == "arms"
+                                    and variant.get("method") == "projected" else ()),
     summary="an MJCF Delta with equality constraints, in MuJoCo",
     # tau: drive=arms only (drive=platform has no masses: its tau stays None, its torque metrics NaN)
     quantities=("theta", "omega", "alpha", "tau"), packages=("mujoco",),

@@ -13,7 +13,7 @@ from study.pipelines.simplified import model as mbs
 from study.pipelines.simplified.solver import POSITIONS, SOLVERS, Options, solve_trajectory, svd_rank
 from study.delta.robot import Robot
 from study.pipelines.result import PipelineResult, variant_label
-from study.pipelines.spec import QUANTITY_METRICS, Accuracy, PipelineSpec, Tolerance, absolute, relative
+from study.pipelines.spec import QUANTITY_METRICS, Accuracy, PipelineSpec, Style, Tolerance, absolute, relative
 from study.delta.trajectory import Trajectory
 
 NAME = "simplified"
@@ -354,6 +354,16 @@ def _tolerances(variant: dict):
 
 SPEC = PipelineSpec(
     name=NAME, run=run, describe=describe, variants=VARIANTS, label="simplified (ours)", colour="tab:blue",
+    marker="o", styles={
+        "flarm=azimuth,solver=lstsq": Style("tab:orange", "s"),
+        "position=integrate,solver=lu": Style("tab:purple", "^"),
+        "orientation=euler313,solver=lstsq": Style("tab:brown", "v"),
+        "jacobian=heading-sign,position=integrate,solver=lu": Style("tab:pink", "D"),
+        "orientation=euler313,solver=linsolve": Style("#000075", "P"),
+        "orientation=euler313,position=integrate,solver=linsolve": Style("#9acd32", "*"),
+        "jacobian=heading-sign,solver=lu": Style("#f032e6", "X"),
+        "rods=ignored": Style("#469990", "<"),
+        "solver=lu": Style("#e6ab02", ">")},
     summary="the paper's simplified absolute-coordinate MBS model, our own solver",
     quantities=("theta", "omega", "alpha", "tau"), packages=("scipy",), sources=("study/pipelines/simplified",),
     accuracy=_accuracy, tolerances=_tolerances, check=check_combination,

@@ -1,7 +1,9 @@
 """One module per report figure, named after it. Each module has ``make(results, out) -> dict``, which reads
 only what earlier steps wrote under ``results/`` and writes PNG and SVG into ``out`` (``report/figures/``),
-returning the figure's paths and the numbers it shows; and ``caption(data) -> str``, its caption from those
-numbers. The report assembles them in the order of ``FIGURES``."""
+returning the figure's paths and the numbers it shows; ``caption(data) -> str``, what to see in one to three
+sentences; and ``table(data) -> list[dict]``, the numbers per pipeline-variant (one dict a row, column name
+with its unit -> value), which the report renders under the figure (``table_markdown``). The report
+assembles them in the order of ``FIGURES``."""
 
 from __future__ import annotations
 
@@ -25,5 +27,28 @@ def make_all(results: Path, out: Path) -> dict:
         except FileNotFoundError as exc:
             made[name] = {"missing": str(exc)}
             continue
-        made[name] = {**data, "caption": module.caption(data)}
+        made[name] = {**data, "caption": module.caption(data), "table": module.table(data)}
     return made
+
+
+def _cell(value) -> str:
+    if isinstance(value, bool) or value is None:
+        return "n/a" if value is None else str(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        from study.report.figures._common import fmt
+        return fmt(value)
+    return str(value).replace("|", "\\|")
+
+
+def table_markdown(rows) -> list[str]:
+    """A figure's table as Markdown lines (and a blank line after it); no lines for no rows. Columns are
+    the union of the rows' keys in order of first appearance; floats in three significant digits."""
+    rows = list(rows or [])
+    if not rows:
+        return []
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(_cell(row.get(c, "")) for c in columns) + " |" for row in rows]
+    return [*lines, ""]

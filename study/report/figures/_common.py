@@ -1,9 +1,11 @@
-"""Shared plotting helpers: saving PNG + SVG, and a stable colour per pipeline label."""
+"""Shared plotting helpers: saving PNG + SVG, each pipeline-variant's style from its spec (one colour and
+marker for the whole report), the reference's line, neutral marks, and one legend outside the data."""
 
 from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -12,6 +14,8 @@ matplotlib.use("Agg")  # no screen: render to files only
 import matplotlib.pyplot as plt  # noqa: E402
 
 from study.io import atomic_path  # noqa: E402
+from study.pipelines import REFERENCE, get_spec  # noqa: E402
+from study.pipelines.spec import Style  # noqa: E402
 
 plt.rcParams.update({"figure.dpi": 110, "savefig.dpi": 130, "font.size": 9, "axes.grid": True,
                      "grid.alpha": 0.3, "svg.hashsalt": "delta-study"})
@@ -21,18 +25,65 @@ def chain_angles_deg(manifest: Path) -> tuple[float, ...]:
     robot = json.loads(Path(manifest).read_text())["robot"]
     return tuple(round(math.degrees(a), 9) % 360.0 for a in robot["alpha"])
 
-_VARIANT_COLOURS = ("tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+#: Colour of marks that are no series (chain planes, the base of the robot): a neutral grey. Series have
+#: colours, marks are neutral (grey or black), so a mark is never read as a pipeline.
+DECORATION = "0.6"
+#: The reference is drawn black and dashed in every figure, under its short label.
+REFERENCE_LINE = dict(color="black", ls="--", lw=1.3)
 
 
-def colour(label: str, labels: list[str]) -> str:
-    """A pipeline's default variant (its label is its name) in the colour its spec declares; the other
-    variants in a fixed cycle by their order in ``labels``."""
-    from study.pipelines import get_spec, pipeline_names
-    defaults = set(pipeline_names())
-    if label in defaults:
-        return get_spec(label).colour
-    others = [l for l in labels if l not in defaults]
-    return _VARIANT_COLOURS[others.index(label) % len(_VARIANT_COLOURS)] if label in others else "grey"
+def variant_from_text(text: str) -> dict[str, str]:
+    """``"flarm=spin orientation=hybrid"`` (a table's ``variant`` column) -> dict; ``"-"`` -> {}."""
+    text = str(text)
+    return {} if text in ("", "-") else dict(item.split("=", 1) for item in text.split())
+
+
+@dataclass(frozen=True)
+class Series:
+    """One pipeline-variant as the figures draw it: its spec's short label and style."""
+
+    label: str
+    pipeline: str
+    variant: dict
+    style: Style
+
+    @classmethod
+    def of(cls, pipeline: str, variant: dict) -> "Series":
+        spec = get_spec(pipeline)
+        return cls(spec.short_label(variant), pipeline, dict(variant), spec.style(variant))
+
+    def kw(self, markevery=None, ms: float = 3.5, lw: float = 1.1) -> dict:
+        """Keyword arguments of ``ax.plot`` for this series."""
+        return dict(color=self.style.colour, marker=self.style.marker or None, markevery=markevery, ms=ms,
+                    lw=lw, label=self.label)
+
+    def copies(self, quantity: str) -> bool:
+        """The variant takes ``quantity`` from the reference: comparing it is no test, it is not drawn."""
+        return quantity in get_spec(self.pipeline).copies_reference(self.variant)
+
+
+def series_in(frame, reference: bool = False) -> list[Series]:
+    """The pipeline-variants of a table (columns ``pipeline`` and ``variant``), in order of appearance,
+    without the reference unless ``reference``."""
+    out = {}
+    for pipeline, variant in zip(frame.pipeline, frame.variant):
+        if (pipeline == REFERENCE and not reference) or (pipeline, variant) in out:
+            continue
+        out[(pipeline, variant)] = Series.of(pipeline, variant_from_text(variant))
+    return list(out.values())
+
+
+def legend_outside(fig, ncol: int = 3, where: str = "lower center", **kw):
+    """One legend for the whole figure, outside every axes (the figure needs ``layout="constrained"``):
+    every labelled artist of every axes, once, in order of first appearance."""
+    handles = {}
+    for ax in fig.axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(label, handle)
+    if not handles:
+        return None
+    return fig.legend(list(handles.values()), list(handles), loc=f"outside {where}", ncol=ncol, fontsize=7,
+                      **kw)
 
 
 def fmt(x) -> str:

@@ -81,3 +81,7 @@ def make(results: Path, out: Path) -> dict:
 def caption(data: dict) -> str:
     return (f"**Animation.** The robot through the pick-and-place cycle (`figures/cycle.gif`, {data['frames']} "
             f"frames over {data['duration_s']:.2f} s, closed-form poses).")
+
+
+def table(data: dict) -> list[dict]:
+    return []

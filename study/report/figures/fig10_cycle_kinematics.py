@@ -1,5 +1,6 @@
 """Figure 10: arm angles, rates and accelerations through the pick-and-place cycle, each pipeline's default
-overlaid, the loop closure dashed (issue 11)."""
+overlaid, the loop closure dashed. A pipeline that takes a quantity from the closed form (``from_reference``
+in its spec) is not drawn for it: comparing it with the reference is no test."""
 
 from __future__ import annotations
 
@@ -8,54 +9,66 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from study.report.figures._common import colour, fmt, plt, save
+from study.report.figures._common import REFERENCE_LINE, legend_outside, plt, save, series_in
 from study.paths import ResultsDir
-from study.pipelines import REFERENCE, pipeline_names
+from study.pipelines import REFERENCE
 
 QUANTITIES = (("theta", "θ (rad)"), ("omega", "ω (rad/s)"), ("alpha", "α (rad/s²)"))
 
 
 def make(results: Path, out: Path) -> dict:
     samples = pd.read_csv(ResultsDir(results).paper.cycle_samples, keep_default_na=False, na_values=[""])
-    # each pipeline's default variant (its label is its name); the reference drawn dashed
-    defaults = [label for label in dict.fromkeys(samples.label) if label in pipeline_names() and label != REFERENCE]
-    fig, axes = plt.subplots(len(QUANTITIES), 3, figsize=(12, 8), sharex=True)
-    worst: dict[str, dict[str, list[float]]] = {}
+    # each pipeline's default variant (no non-default value in its label)
+    series = [s for s in series_in(samples) if s.label == s.pipeline]
+    fig, axes = plt.subplots(len(QUANTITIES), 3, figsize=(12, 8), sharex=True, sharey="row", layout="constrained")
+    worst: dict[str, dict[str, float]] = {s.label: {} for s in series}
+    copied: dict[str, list[str]] = {}
     for row, (name, axis_label) in enumerate(QUANTITIES):
         for i in (1, 2, 3):
             ax = axes[row, i - 1]
             chain = samples[samples.chain == i]
-            for label in defaults:
-                rows = chain[chain.label == label]
+            for s in series:
+                rows = chain[chain.label == s.label]
+                if s.copies(name):
+                    if name not in copied.setdefault(s.label, []):
+                        copied[s.label].append(name)
+                    continue
                 if rows[name].isna().all():
                     continue
-                ax.plot(rows.t, rows[name], color=colour(label, defaults), lw=1.2, label=label)
+                ax.plot(rows.t, rows[name], **s.kw(markevery=max(len(rows) // 10, 1), ms=3))
                 error = float(np.nanmax(np.abs(rows[name] - rows[f"{name}_ref"])))
-                worst.setdefault(label, {}).setdefault(name, []).append(error)
+                worst[s.label][name] = max(worst[s.label].get(name, 0.0), error)
             ref = chain[chain.pipeline == REFERENCE]
-            ax.plot(ref.t, ref[name], "k--", lw=1.2, label="loop closure")
+            ax.plot(ref.t, ref[name], label=REFERENCE, **REFERENCE_LINE)
             if row == 0:
-                ax.set_title(f"arm {i}")
+                ax.set_title(f"arm {i}", fontsize=9)
             if i == 1:
                 ax.set_ylabel(axis_label)
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
-    handles, names = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=5, fontsize=7, bbox_to_anchor=(0.5, -0.04))
+    legend_outside(fig, ncol=5)
     fig.suptitle("Arm angles, rates and accelerations through the pick-and-place cycle")
-    travel = float(np.max(np.abs(samples[samples.pipeline == REFERENCE].alpha_ref)))
-    return {"paths": save(fig, out, "fig10_cycle_kinematics"), "max_abs_error": worst, "peak_alpha": travel}
+    ref = samples[samples.pipeline == REFERENCE]
+    peaks = {name: float(np.max(np.abs(ref[f"{name}_ref"]))) for name, _ in QUANTITIES}
+    # on the curve at the figure's scale: within 1 % of the quantity's peak
+    on_curve = all(error < 1e-2 * peaks[q] for by in worst.values() for q, error in by.items())
+    return {"paths": save(fig, out, "fig10_cycle_kinematics"), "max_abs_error": worst, "peak_alpha": peaks["alpha"],
+            "peaks": peaks, "on_curve": on_curve, "from_reference": copied}
 
 
 def caption(data: dict) -> str:
-    parts = []
-    for label, by in data["max_abs_error"].items():
-        alpha = by.get("alpha")
-        omega = by.get("omega")
-        text = f"{label}: max |dω| {fmt(max(omega))} rad/s" if omega else label
-        if alpha:
-            text += f", max |dα| {fmt(max(alpha))} rad/s²"
-        parts.append(text)
-    return ("**Figure 10.** Arm angles, rates and accelerations through the pick-and-place cycle (25 mm up, "
-            "305 mm across, 25 mm down and back, cycloidal segments), the loop closure dashed; peak |α| "
-            f"{data['peak_alpha']:.3g} rad/s². Largest deviations over the chains: " + "; ".join(parts) + ".")
+    text = ("**Figure 10.** Arm angles, rates and accelerations through the pick-and-place cycle (25 mm up, "
+            f"305 mm across, 25 mm down and back; peak |α| {data['peak_alpha']:.3g} rad/s²), the loop closure "
+            "dashed" + (": every drawn pipeline lies on it at this scale." if data.get("on_curve") else "."))
+    if data.get("from_reference"):
+        text += f" Not drawn: {', '.join(f'`{k}`' for k in data['from_reference'])}, which take these from the closed form."
+    return text
+
+
+def table(data: dict) -> list[dict]:
+    columns = {"theta": "max abs Δθ (rad)", "omega": "max abs Δω (rad/s)", "alpha": "max abs Δα (rad/s²)"}
+    rows = [{"pipeline-variant": label, **{columns[q]: by.get(q) for q in columns}}
+            for label, by in data["max_abs_error"].items() if by]
+    rows += [{"pipeline-variant": label, **{columns[q]: "from the closed form" for q in quantities}}
+             for label, quantities in data.get("from_reference", {}).items()]
+    return rows

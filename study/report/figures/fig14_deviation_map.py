@@ -15,6 +15,7 @@ from matplotlib.colors import LogNorm
 
 from study.report.figures._common import fmt, plt, save
 from study.paths import ResultsDir
+from study.pipelines import get_spec
 from study.report.figures.fig9_workspace import _mark_chains, _panel, grid, mapped_robots
 
 FLOOR = 1e-16  # a relative error of exactly zero is drawn at this floor of the log scale
@@ -24,7 +25,8 @@ def make(results: Path, out: Path) -> dict:
     folders = [f for f in mapped_robots(results) if (f / "deviation.csv").is_file()]
     if not folders:
         raise FileNotFoundError(f"no deviation maps under {ResultsDir(results).maps}: run `delta-study maps` first")
-    fig, axes = plt.subplots(len(folders), 2, figsize=(8.5, 3.4 * len(folders)), squeeze=False)
+    fig, axes = plt.subplots(len(folders), 2, figsize=(8.5, 3.6 * len(folders) + 0.5), squeeze=False,
+                             layout="constrained")
     data = {"robots": {}}
     for row, folder in zip(axes, folders):
         manifest = json.loads((folder / "manifest.json").read_text())
@@ -62,27 +64,31 @@ def make(results: Path, out: Path) -> dict:
                 "rel_max": float(done.rel_omega_error.max()) if len(done) else None,
                 "worst_at": None if worst is None else [float(worst.x), float(worst.y), float(worst.z)]}
         data["robots"][folder.name] = summary
-    fig.suptitle("Relative arm-rate error of simplified flarm=azimuth,solver=lstsq on a short path from each "
-                 "point (blank: unreachable or refused)", fontsize=10)
-    fig.tight_layout()
+    label = get_spec("simplified").short_label(next(iter(data["robots"].values()))["variant"])
+    data["label"] = label
+    fig.suptitle(f"Relative arm-rate error of {label}\non a short path from each point (blank: unreachable or "
+                 "refused)", fontsize=10)
     data["paths"] = save(fig, out, "fig14_deviation_map")
     return data
 
 
 def caption(data: dict) -> str:
-    parts = []
-    for robot in data["robots"].values():
-        h, v = robot["slices"]["horizontal"], robot["slices"]["vertical"]
-        worst = max((h, v), key=lambda s: -1.0 if s["rel_max"] is None else s["rel_max"])
-        at = ", ".join(f"{1e3 * c:.0f}" for c in worst["worst_at"]) if worst["worst_at"] else "n/a"
-        statuses = ", ".join(f"{k} {n}" for k, n in h["statuses"].items())
-        parts.append(f"{robot['label']}: median {fmt(h['rel_median'])} on the horizontal slice, "
-                     f"{fmt(v['rel_median'])} in chain 1's plane, worst {fmt(worst['rel_max'])} at ({at}) mm "
-                     f"(horizontal statuses: {statuses})")
-    samples = next(iter(data["robots"].values()))["samples"]
     smallest = [s["rel_min"] for r in data["robots"].values() for s in r["slices"].values() if s["rel_min"] is not None]
-    return ("**Figure 14.** The simplified model's diagnostic variant flarm=azimuth,solver=lstsq (forearm "
-            "headings held instead of their spins, minimum-norm least squares) run from every point of the "
-            f"coarse grid on a {samples}-sample path in the paper's direction; colour: the largest over chains "
-            "of max |Δω| / peak |ω| against the loop closure; the smallest value over every point run is "
-            f"{fmt(min(smallest) if smallest else None)}. " + "; ".join(parts) + ".")
+    label = data.get("label", "the diagnostic variant")
+    text = (f"**Figure 14.** Where `{label}` (forearm headings held instead of their spins, least squares) "
+            "fails worst: its largest relative arm-rate error on a short path in the paper's direction from "
+            "every point of Figure 9's slices (coarser grid)")
+    if smallest:
+        text += f"; it is at least {fmt(min(smallest))} everywhere it ran"
+    return text + "."
+
+
+def table(data: dict) -> list[dict]:
+    rows = []
+    for robot in data["robots"].values():
+        for name, s in robot["slices"].items():
+            at = ", ".join(f"{1e3 * c:.0f}" for c in s["worst_at"]) if s["worst_at"] else "n/a"
+            rows.append({"robot": robot["label"], "slice": name, "points run": s["points_run"],
+                         "median": s["rel_median"], "max": s["rel_max"], "worst at (mm)": f"({at})",
+                         "statuses": ", ".join(f"{k} {n}" for k, n in s["statuses"].items())})
+    return rows

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from study.report.figures._common import plt, save
+from study.report.figures._common import DECORATION, legend_outside, plt, save
 from study.paths import ResultsDir
 
 
@@ -14,9 +14,10 @@ def make(results: Path, out: Path) -> dict:
     paper = ResultsDir(results).paper
     poses = pd.read_csv(paper.poses)
     samples = pd.read_csv(paper.samples)
-    fig = plt.figure(figsize=(6.5, 5.5))
+    fig = plt.figure(figsize=(6.5, 6.0), layout="constrained")
     ax = fig.add_subplot(projection="3d")
-    for pose, style in (("start", dict(color="tab:blue", alpha=1.0)), ("end", dict(color="tab:red", alpha=0.8))):
+    # the robot in neutral shades (it is no pipeline-variant): the start dark, the end light
+    for pose, style in (("start", dict(color="0.1")), ("end", dict(color="0.55"))):
         p = poses[poses.pose == pose]
         get = lambda kind, i, j=0: p[(p.point == kind) & (p.chain == i) & (p.j == j)][["x", "y", "z"]].to_numpy()[0]  # noqa: E731
         for i in (1, 2, 3):
@@ -28,9 +29,9 @@ def make(results: Path, out: Path) -> dict:
         c = p[p.point == "c_ij"][["x", "y", "z"]].to_numpy()
         ax.plot(*zip(*c[[0, 1, 2, 3, 4, 5, 0]]), lw=1.5, **style, label=f"{pose} (t = {p.t.iloc[0]:.2f} s)")
         base = p[p.point == "a"][["x", "y", "z"]].to_numpy()
-        ax.plot(*zip(*base[[0, 1, 2, 0]]), color="grey", lw=1)
+        ax.plot(*zip(*base[[0, 1, 2, 0]]), color=DECORATION, lw=1)
     lc = samples[(samples.pipeline == "loop-closure") & (samples.chain == 1)]
-    ax.plot(lc.px, lc.py, lc.pz, "k--", lw=1, label="path of P (20 cm, plan 45°, elevation 45°)")
+    ax.plot(lc.px, lc.py, lc.pz, color="black", ls="--", lw=1.2, label="path of P (20 cm, plan 45°, elevation 45°)")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
@@ -42,11 +43,15 @@ def make(results: Path, out: Path) -> dict:
     ax.set_zlim(centre[2] - half, centre[2] + half)
     ax.set_box_aspect((1, 1, 1))
     ax.view_init(elev=18, azim=-60)
-    ax.legend(loc="upper left", fontsize=7)
-    ax.set_title("D3S-800 at the start and end of the paper's path")
+    legend_outside(fig, ncol=2)
+    fig.suptitle("D3S-800 at the start and end of the paper's path")
     travel = float(((lc[["px", "py", "pz"]].iloc[-1] - lc[["px", "py", "pz"]].iloc[0]) ** 2).sum() ** 0.5)
     return {"paths": save(fig, out, "fig1_robot"), "travel_m": travel}
 
 
 def caption(data: dict) -> str:
     return f"**Figure 1.** The D3S-800 at the start and end of the paper's path ({data['travel_m']:.3f} m)."
+
+
+def table(data: dict) -> list[dict]:
+    return []

@@ -1,5 +1,5 @@
 """Figure 2 (the paper's Figures 6 and 7): arm angular velocity against time on the paper's path, each
-chain, every pipeline and variant overlaid, the loop closure dashed."""
+chain, every pipeline and variant overlaid, the loop closure dashed; their deviation from it below."""
 
 from __future__ import annotations
 
@@ -8,46 +8,50 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from study.report.figures._common import chain_angles_deg, colour, fmt, plt, save
+from study.report.figures._common import REFERENCE_LINE, chain_angles_deg, fmt, legend_outside, plt, save, series_in
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE
+
+FLOOR = 1e-17  # rad/s: exact zeros drawn at the floor of the log axis
 
 
 def make(results: Path, out: Path) -> dict:
     paper = ResultsDir(results).paper
     chain_angles = chain_angles_deg(paper.manifest)
     samples = pd.read_csv(paper.samples)
-    labels = list(dict.fromkeys(samples.label))
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), sharex=True)
-    worst = {}
+    series = series_in(samples)
+    fig, axes = plt.subplots(2, 3, figsize=(12, 7), sharex=True, sharey="row", layout="constrained")
+    worst: dict[str, list[float]] = {s.label: [] for s in series}
     for i in (1, 2, 3):
         top, bottom = axes[0, i - 1], axes[1, i - 1]
         chain = samples[samples.chain == i]
-        for label in labels:
-            rows = chain[chain.label == label]
-            if rows.pipeline.iloc[0] == REFERENCE:
-                continue
+        for s in series:
+            rows = chain[chain.label == s.label]
             error = np.abs(rows.omega - rows.omega_ref)
-            top.plot(rows.t, rows.omega, color=colour(label, labels), lw=1.2, label=label)
-            # exact zeros drawn at 1e-17 so that the log axis keeps them
-            bottom.semilogy(rows.t, np.maximum(error, 1e-17), color=colour(label, labels), lw=1)
-            worst[(label, i)] = float(np.nanmax(error)) if error.notna().any() else float("nan")
+            every = max(len(rows) // 8, 1)
+            top.plot(rows.t, rows.omega, **s.kw(markevery=every))
+            bottom.semilogy(rows.t, np.maximum(error, FLOOR), **s.kw(markevery=every, lw=0.9))
+            worst[s.label].append(float(np.nanmax(error)) if error.notna().any() else float("nan"))
         ref = chain[chain.pipeline == REFERENCE]
-        top.plot(ref.t, ref.omega, "k--", lw=1.5, label="loop-closure")
-        top.set_title(f"arm {i} (chain at {chain_angles[i - 1]:.0f}°)")
+        top.plot(ref.t, ref.omega, label=REFERENCE, **REFERENCE_LINE)
+        top.set_title(f"arm {i} (chain plane at {chain_angles[i - 1]:.0f}°)", fontsize=9)
         bottom.set_xlabel("t (s)")
     axes[0, 0].set_ylabel("ω (rad/s)")
-    axes[1, 0].set_ylabel("|ω − ω loop closure| (rad/s)")
-    handles, names = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=7, bbox_to_anchor=(0.5, -0.06))
+    axes[1, 0].set_ylabel("|ω − ω of the loop closure| (rad/s)")
+    legend_outside(fig, ncol=3)
     fig.suptitle("Arm angular velocities on the paper's path (plan 45°, elevation 45°, 0.8 m/s)")
-    return {"paths": save(fig, out, "fig2_arm_rates"),
-            "max_abs_omega_error": {label: [worst[(label, i)] for i in (1, 2, 3)]
-                                    for label in dict.fromkeys(label for label, _ in worst)}}
+    return {"paths": save(fig, out, "fig2_arm_rates"), "max_abs_omega_error": worst}
 
 
 def caption(data: dict) -> str:
-    text = "; ".join(f"{label}: {' / '.join(fmt(v) for v in values)}"
-                     for label, values in data["max_abs_omega_error"].items())
-    return ("**Figure 2** (paper Figures 6-7). Arm rates on the paper's path, the loop closure dashed, and "
-            f"their deviation below. Max abs domega (rad/s) for chains 1 / 2 / 3: {text}.")
+    worst = [max(v) for v in data["max_abs_omega_error"].values() if np.isfinite(max(v, default=np.nan))]
+    spread = (f" The variants' largest deviations span {fmt(min(worst))} to {fmt(max(worst))} rad/s, listed per "
+              "chain below." if worst else "")
+    return ("**Figure 2** (paper Figures 6-7). Arm rates on the paper's path, the loop closure dashed (top), and "
+            "each variant's deviation from it on one log scale (bottom): rounding level means the variant "
+            f"reproduces the closed form, a curve far above it a deviation like the paper's.{spread}")
+
+
+def table(data: dict) -> list[dict]:
+    return [{"pipeline-variant": label, **{f"max abs Δω chain {i} (rad/s)": v for i, v in enumerate(values, 1)}}
+            for label, values in data["max_abs_omega_error"].items()]

@@ -1,5 +1,6 @@
-"""Figure 3 (the paper's Figure 5): the platform's orientation-angle rates in the simplified model,
-3-1-3 Euler angles (singular at the platform's pose) against the non-singular parameterization."""
+"""Figure 3 (the paper's Figure 5): the platform's orientation-angle rates in the simplified model on one
+scale, the default (non-singular) parameterization against the paper's 3-1-3 Euler angles (singular at the
+platform's pose) under each solver the study runs."""
 
 from __future__ import annotations
 
@@ -8,9 +9,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from study.report.figures._common import fmt, plt, save
+from study.report.figures._common import fmt, legend_outside, plt, save, series_in
 from study.paths import ResultsDir
 from study.pipelines import get_spec
+
+#: The three angle rates: neutral shades and line styles (they are no pipeline-variants).
+ANGLES = (("1st angle", dict(color="0.1", ls="-")), ("2nd angle", dict(color="0.55", ls=":")),
+          ("3rd angle", dict(color="0.35", ls="--")))
 
 
 def make(results: Path, out: Path) -> dict:
@@ -19,44 +24,50 @@ def make(results: Path, out: Path) -> dict:
     rate_cols = [c for c in extras.columns if c.startswith("platform_angle_rates_")]
     if not rate_cols:
         raise FileNotFoundError("no platform_angle_rates in results/paper/extras.csv")
-    # The parameterizations of the platform: the default (non-singular) and the paper's 3-1-3 angles.
-    # the parameterizations of the platform: variants that differ from the default in the orientation
-    # and its solver only
+    # the parameterizations of the platform: variants that differ from the default in the orientation,
+    # its solver and the position update only
     defaults = get_spec("simplified").defaults()
     same = np.ones(len(extras), dtype=bool)
-    for key in set(defaults) - {"orientation", "solver"}:
+    for key in set(defaults) - {"orientation", "solver", "position"}:
         same &= (extras[f"v_{key}"] == defaults[key]).to_numpy()
-    labels = list(dict.fromkeys(extras[same].label))
-    fig, axes = plt.subplots(1, len(labels), figsize=(4.2 * len(labels), 3.5), squeeze=False)
+    series = series_in(extras[same])
+    fig, axes = plt.subplots(1, len(series), figsize=(3.6 * len(series) + 0.6, 3.6), squeeze=False, sharex=True,
+                             sharey=True, layout="constrained")
     peaks = {}
-    for ax, label in zip(axes[0], labels):
-        rows = extras[extras.label == label]
-        for c, name in zip(rate_cols, ("1st angle", "2nd angle", "3rd angle")):
-            ax.plot(rows.t, rows[c], lw=1.2, label=f"d/dt {name}")
+    for ax, s in zip(axes[0], series):
+        rows = extras[extras.label == s.label]
+        for c, (name, line) in zip(rate_cols, ANGLES):
+            ax.plot(rows.t, rows[c], lw=1.1, label=f"d/dt {name}", **line)
         rates = rows[rate_cols].to_numpy()
         finite = np.isfinite(rates).all(axis=1)
-        peaks[label] = {"peak_rate": float(np.max(np.abs(rates[finite]))) if finite.any() else float("nan"),
-                        "max_first_plus_third": float(np.max(np.abs(rates[finite, 0] + rates[finite, 2])))
-                        if finite.any() else float("nan"),
-                        "first_nonfinite_t": float(rows.t.to_numpy()[~finite][0]) if (~finite).any() else None}
-        ax.set_title(label, fontsize=8)
+        peaks[s.label] = {"peak_rate": float(np.max(np.abs(rates[finite]))) if finite.any() else float("nan"),
+                          "max_first_plus_third": float(np.max(np.abs(rates[finite, 0] + rates[finite, 2])))
+                          if finite.any() else float("nan"),
+                          "first_nonfinite_t": float(rows.t.to_numpy()[~finite][0]) if (~finite).any() else None}
+        # the panel's title in the series' colour: which variant this is, as in every other figure
+        ax.set_title(s.label.replace("simplified ", "simplified\n", 1), fontsize=8, color=s.style.colour)
         ax.set_xlabel("t (s)")
     axes[0][0].set_ylabel("platform orientation-angle rate (rad/s)")
-    axes[0][0].legend(fontsize=7)
+    legend_outside(fig, ncol=3)
     fig.suptitle("Platform orientation-angle rates of the simplified model on the paper's path")
     return {"paths": save(fig, out, "fig3_platform_rates"), "peak_rate": peaks}
 
 
 def caption(data: dict) -> str:
-    parts = []
-    for label, v in data["peak_rate"].items():
-        part = f"{label}: peak {fmt(v['peak_rate'])} rad/s, max |first + third| {fmt(v['max_first_plus_third'])} rad/s"
-        if v["first_nonfinite_t"] is not None:
-            part += f", non-finite from t = {v['first_nonfinite_t']:.3f} s (exact zero pivot)"
-        parts.append(part)
-    return ("**Figure 3** (paper Figure 5). Platform orientation-angle rates in the simplified model, the default "
-            "parameterization against the paper's 3-1-3 angles (singular at the platform's pose) solved by "
-            "minimum-norm least squares and by an unguarded LU as MATLAB's linsolve. " + "; ".join(parts) +
-            ". Our 3-1-3 rates are rounding amplified along the singular direction: they satisfy the paper's "
-            "relation (first = -third) but their amplitude and shape are noise, so only that relation can be "
-            "compared; the arm rates are unaffected (Figure 2).")
+    peaks = [v["peak_rate"] for v in data["peak_rate"].values() if np.isfinite(v["peak_rate"])]
+    nonfinite = [v["first_nonfinite_t"] for v in data["peak_rate"].values() if v["first_nonfinite_t"] is not None]
+    text = ("**Figure 3** (paper Figure 5). Platform orientation-angle rates of the simplified model on one scale: "
+            "the platform does not rotate, so any rate is rounding, amplified where the 3-1-3 angles are "
+            "singular")
+    if peaks:
+        text += f"; the largest reaches {fmt(max(peaks))} rad/s"
+    if nonfinite:
+        text += f", and one variant turns non-finite from t = {min(nonfinite):.3f} s"
+    return text + "."
+
+
+def table(data: dict) -> list[dict]:
+    return [{"pipeline-variant": label, "peak rate (rad/s)": v["peak_rate"],
+             "max abs(1st + 3rd) (rad/s)": v["max_first_plus_third"],
+             "non-finite from t (s)": "never" if v["first_nonfinite_t"] is None else f"{v['first_nonfinite_t']:.3f}"}
+            for label, v in data["peak_rate"].items()]

@@ -60,7 +60,8 @@ def make(results: Path, out: Path) -> dict:
     folders = mapped_robots(results)
     if not folders:
         raise FileNotFoundError(f"no maps under {ResultsDir(results).maps}: run `delta-study maps` first")
-    fig, axes = plt.subplots(len(folders), 4, figsize=(15, 3.4 * len(folders)), squeeze=False)
+    fig, axes = plt.subplots(len(folders), 4, figsize=(15, 3.6 * len(folders) + 0.5), squeeze=False,
+                             layout="constrained")
     data = {"robots": {}}
     for row, folder in zip(axes, folders):
         manifest = json.loads((folder / "manifest.json").read_text())
@@ -102,23 +103,24 @@ def make(results: Path, out: Path) -> dict:
         data["robots"][folder.name] = summary
     fig.suptitle("Workspace maps: condition number of the velocity Jacobian (left pair) and distance to the "
                  "nearest singularity (right pair); blank: unreachable; dashed: chain planes", fontsize=10)
-    fig.tight_layout()
     data["paths"] = save(fig, out, "fig9_workspace")
     return data
 
 
 def caption(data: dict) -> str:
-    parts = []
-    for name, robot in data["robots"].items():
-        h, v = robot["slices"]["horizontal"], robot["slices"]["vertical"]
-        parts.append(
-            f"{robot['label']} (z = {1e3 * robot['working_height']:.0f} mm): horizontally reachable over x "
-            f"{1e3 * h['u_range'][0]:.0f} to {1e3 * h['u_range'][1]:.0f} mm, cond from {h['cond_min']:.3g} "
-            f"(median {h['cond_median']:.3g}) to {fmt(h['cond_max'])}; in chain 1's plane cond up to "
-            f"{fmt(v['cond_max'])}, the nearest singularities {min(h['inverse_deg_min'], v['inverse_deg_min']):.2g}° "
-            f"(inverse) and {min(h['direct_deg_min'], v['direct_deg_min']):.2g}° (direct) from a grid point")
-    return ("**Figure 9.** Workspace maps on the horizontal slice at the working height (the height of the best "
-            "conditioning on the central axis) and on the vertical slice through chain 1's plane. Colour: the "
-            "2-norm condition number of dθ/dP (dimensionless: every entry is in rad/m) and the smaller of the "
-            "angular distances to the inverse singularity (a forearm in the plane normal to its arm tip's "
-            "motion) and the direct singularity (the three forearms coplanar). " + "; ".join(parts) + ".")
+    return ("**Figure 9.** Where each robot works well: the condition number of dθ/dP (left pair; every entry in "
+            "rad/m) and the angular distance to the nearest inverse or direct singularity (right pair), on the "
+            "horizontal slice at the working height (best conditioning on the central axis) and in chain 1's "
+            "plane; blank is unreachable.")
+
+
+def table(data: dict) -> list[dict]:
+    rows = []
+    for robot in data["robots"].values():
+        for name, s in robot["slices"].items():
+            rows.append({"robot": robot["label"], "slice": name,
+                         "reachable extent (mm)": f"{1e3 * s['u_range'][0]:.0f} to {1e3 * s['u_range'][1]:.0f}",
+                         "cond min": f"{s['cond_min']:.3g}", "cond median": f"{s['cond_median']:.3g}",
+                         "cond max": s["cond_max"], "nearest inverse (°)": f"{s['inverse_deg_min']:.2g}",
+                         "nearest direct (°)": f"{s['direct_deg_min']:.2g}"})
+    return rows
