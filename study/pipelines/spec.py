@@ -184,8 +184,12 @@ class PipelineSpec:
         if missing:  # a forgotten tolerance must not fall back on a default silently
             raise ValueError(f"pipeline {self.name!r}: no regression tolerance for {sorted(missing)}")
         for key in self.styles:  # a style for a variant that cannot exist, or under a non-canonical key
-            changed = dict(item.split("=", 1) for item in key.split(",")) if key else {}
-            if not changed or self._changed(self.resolve(changed)) != changed or overrides_key(changed) != key:
+            changed = dict(item.split("=", 1) for item in key.split(",") if "=" in item) if key else {}
+            try:
+                valid = bool(changed) and self._changed(self.resolve(changed)) == changed
+            except VariantError:
+                valid = False
+            if not valid or overrides_key(changed) != key:
                 raise ValueError(f"pipeline {self.name!r}: style key {key!r} is not a variant's non-default "
                                  "values with keys sorted (e.g. 'flarm=azimuth,solver=lstsq')")
 

@@ -61,7 +61,8 @@ def caption(data: dict) -> str:
             f"305 mm across, 25 mm down and back; peak |α| {data['peak_alpha']:.3g} rad/s²), the loop closure "
             "dashed" + (": every drawn pipeline lies on it at this scale." if data.get("on_curve") else "."))
     if data.get("from_reference"):
-        text += f" Not drawn: {', '.join(f'`{k}`' for k in data['from_reference'])}, which take these from the closed form."
+        names = ", ".join(f"`{k}`" for k in data["from_reference"])
+        text += f" Not drawn: {names}, {'which take' if len(data['from_reference']) > 1 else 'which takes'} them from the closed form."
     return text
 
 

@@ -45,11 +45,10 @@ def make(results: Path, out: Path) -> dict:
 
 def caption(data: dict) -> str:
     worst = [max(v) for v in data["max_abs_omega_error"].values() if np.isfinite(max(v, default=np.nan))]
-    spread = (f" The variants' largest deviations span {fmt(min(worst))} to {fmt(max(worst))} rad/s, listed per "
-              "chain below." if worst else "")
+    spread = f" The largest deviations span {fmt(min(worst))} to {fmt(max(worst))} rad/s." if worst else ""
     return ("**Figure 2** (paper Figures 6-7). Arm rates on the paper's path, the loop closure dashed (top), and "
-            "each variant's deviation from it on one log scale (bottom): rounding level means the variant "
-            f"reproduces the closed form, a curve far above it a deviation like the paper's.{spread}")
+            "each variant's deviation from it on one log scale (bottom): at rounding level a variant reproduces "
+            f"the closed form, far above it deviates.{spread}")
 
 
 def table(data: dict) -> list[dict]:
