@@ -217,12 +217,17 @@ def write_csv(frame: pd.DataFrame, target: str | Path, float_format: str | None 
         dump_csv(frame, tmp, float_format=float_format, gzip=str(target).endswith(".gz"), gzip_level=gzip_level)
 
 
+#: The prefix of a table's per-variant-key columns (``v_solver``: the resolved value of the key ``solver``,
+#: empty where the row's pipeline has no such key); ``study.experiments.cases`` builds and reads them.
+VARIANT_PREFIX = "v_"
+
+
 def read_metrics(path: str | Path) -> pd.DataFrame:
     """A metrics table (sweep, baseline or cache entry): empty messages stay empty strings, blank
     numbers are NaN (a failed case has no metrics)."""
     head = pd.read_csv(path, nrows=0).columns
     text = {c: str for c in head if c in ("case", "message", "status", "label", "variant", "path", "robot",
-                                          "path_kind", "law", "start") or c.startswith("v_")}
+                                          "path_kind", "law", "start") or c.startswith(VARIANT_PREFIX)}
     frame = pd.read_csv(path, keep_default_na=False, na_values=[""], dtype=text)
     for c in text:
         if c not in ("status",):
@@ -264,9 +269,9 @@ def _file_kind(mode: int) -> str:
     return "special file"
 
 
-def read_bounded_text(path: str | Path, what: str, max_bytes: int, encoding: str = "utf-8") -> str:
-    """The text of an input file (``what``: "robot file", "CSV path file"): a regular file of at most
-    ``max_bytes``, decoded with ``encoding``; a one-line ParameterError naming it otherwise.
+def read_bounded_bytes(path: str | Path, what: str, max_bytes: int) -> bytes:
+    """The bytes of an input file (``what``: "robot file", "CSV path file"): a regular file of at most
+    ``max_bytes``; a one-line ParameterError naming it otherwise.
 
     Opened non-blocking, so that a FIFO (which would block ``open`` until a writer appears) is seen and
     refused by ``fstat`` instead of hanging; devices and folders are refused the same way, and at most one
@@ -291,6 +296,15 @@ def read_bounded_text(path: str | Path, what: str, max_bytes: int, encoding: str
             raise ParameterError(f"{what} {path} cannot be read: {exc.strerror or exc}") from None
     if len(data) > max_bytes:
         raise ParameterError(f"{what} {path} is larger than {max_bytes} bytes (the limit)")
+    return data
+
+
+def read_bounded_text(path: str | Path, what: str, max_bytes: int, encoding: str = "utf-8") -> str:
+    """The text of an input file, read as ``read_bounded_bytes`` reads it (a regular file of at most
+    ``max_bytes``), decoded with ``encoding``; a one-line ParameterError naming it otherwise."""
+    from study.errors import ParameterError
+
+    data = read_bounded_bytes(path, what, max_bytes)
     try:
         return data.decode(encoding)
     except UnicodeDecodeError as exc:

@@ -211,6 +211,10 @@ def test_every_variant_the_study_runs_has_its_own_style():
     for text in sorted(choices):
         choice = PipelineChoice.parse(text)
         assert get_spec(choice.name).declares_style(choice.resolved()), f"no style declared for {text}"
+    for pipeline in pipeline_names():  # the forward-dynamics mode of every pipeline that has one
+        spec = get_spec(pipeline)
+        if "forward" in spec.variants.get("mode", ()):
+            assert any("mode=forward" in key.split(",") for key in spec.styles), f"{pipeline}: no forward style"
     colours = {}
     for pipeline in pipeline_names():
         spec = get_spec(pipeline)

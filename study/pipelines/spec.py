@@ -5,19 +5,36 @@ Everything the rest of the study needs to know about a pipeline is here, so that
 declaration: its variant keys and values (the default first), the engine packages its results depend on
 (provenance and cache keys), the source files its results depend on (cache fingerprint), the quantities it
 computes, its stated accuracy (what ``status == "ok"`` promises), its regression tolerances per metric, and
-its display: label, and a style (colour and marker) for the default and for every other variant the study draws. This module imports nothing from the registry (``study.pipelines``), so a
-pipeline module can import it without a cycle.
+its display: label, and a style (colour and marker) for the default and for every other variant the study
+draws. This module imports nothing from the registry (``study.pipelines``), so a pipeline module can import
+it without a cycle.
 """
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from study.errors import VariantError
 
 #: Per-sample quantities a pipeline may compute, with their units (SI).
 QUANTITIES = {"theta": "rad", "omega": "rad/s", "alpha": "rad/s^2", "tau": "N m"}
+
+#: The variant ``mode``, one word for every pipeline that offers it (the default first): ``inverse`` is
+#: driven by the path's motion and returns theta, omega, alpha (and tau); ``forward`` is driven by the
+#: reference torques along the path and returns theta, omega, alpha (and the platform): tau is its input,
+#: never one of its results (``mode_quantities``).
+MODES = ("inverse", "forward")
+
+
+def mode_quantities(inverse: tuple[str, ...]) -> Callable[[Mapping[str, str]], tuple[str, ...]]:
+    """``variant_quantities`` of a pipeline with the ``mode`` variant: ``inverse`` as given, ``forward``
+    without tau."""
+    return lambda variant: tuple(q for q in inverse if q != "tau" or variant.get("mode") != "forward")
 
 #: The metrics of each quantity, compared by the regression (peaks are the reference's, not compared).
 QUANTITY_METRICS = {
@@ -30,20 +47,50 @@ QUANTITY_METRICS = {
 COMMON_METRICS = ("max_platform_error", "max_platform_angle", "max_residual")
 
 
+#: Every metric a tolerance may be declared for.
+ALL_METRICS = tuple(m for ms in QUANTITY_METRICS.values() for m in ms) + COMMON_METRICS
+
+
 def compared_metrics(quantities: tuple[str, ...]) -> tuple[str, ...]:
     """The regression-compared metrics of a pipeline computing ``quantities``."""
     return tuple(m for q in quantities for m in QUANTITY_METRICS[q]) + COMMON_METRICS
 
 
+#: How a metric reproduces, which decides how the regression compares it (``Tolerance.kind``).
+VALUE = "value"  # deterministic to roundoff: |new - old| within atol + rtol |old| (+ the measured spread)
+SOLVER = "solver"  # it sits at a solver's stopping tolerance: atol is that tolerance, moved to the metric's
+#                    units from the pipeline's own Options (``Tolerance.of_case``), + the measured spread
+CHAOTIC = "chaotic"  # a diverging or chaotic computation: only its status and order of magnitude reproduce
+KINDS = (VALUE, SOLVER, CHAOTIC)
+
+
 @dataclass(frozen=True)
 class Tolerance:
-    """A value drifts when ``|new - old| > atol + rtol |old|``."""
+    """A value drifts when ``|new - old| > atol + rtol |old|`` (plus the regression's multiple of the
+    spread measured when the baseline was written, ``study.experiments.regress``).
+
+    ``kind`` is ``VALUE``, ``SOLVER`` or ``CHAOTIC``. A ``SOLVER`` tolerance may give its absolute part per
+    case: ``of_case(row)`` (the metrics row: its ``dt``, peaks) replaces ``atol``. A ``CHAOTIC`` metric is
+    compared by order of magnitude: ``|log10 |new| - log10 |old|| <= decades`` (values both at or below
+    ``atol`` count as equal), never by value."""
 
     atol: float
     rtol: float = 0.0
+    kind: str = VALUE
+    of_case: Callable[[Mapping], float] | None = field(default=None, compare=False)
+    decades: float = 1.0
 
-    def allowed(self, old: float) -> float:
-        return self.atol + self.rtol * abs(old)
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown tolerance kind {self.kind!r}; known: {', '.join(KINDS)}")
+
+    def allowed(self, old: float, case: Mapping | None = None) -> float:
+        """The allowed |new - old| (declared part only) of a metric whose baseline value is ``old``."""
+        atol = self.atol
+        if self.of_case is not None and case is not None:
+            per_case = float(self.of_case(case))
+            atol = per_case if math.isfinite(per_case) else atol  # a case without the peaks it scales by
+        return atol + self.rtol * abs(old)
 
 
 def absolute(theta: float, omega: float, alpha: float = 0.0, tau: float = 0.0,
@@ -61,8 +108,13 @@ def absolute(theta: float, omega: float, alpha: float = 0.0, tau: float = 0.0,
 
 def relative(rtol: float, atol: float) -> dict[str, Tolerance]:
     """The same relative tolerance (with an absolute floor) for every metric."""
-    metrics = [m for ms in QUANTITY_METRICS.values() for m in ms] + list(COMMON_METRICS)
-    return {m: Tolerance(atol, rtol) for m in metrics}
+    return {m: Tolerance(atol, rtol) for m in ALL_METRICS}
+
+
+def chaotic(floor: float, decades: float = 1.0) -> dict[str, Tolerance]:
+    """Every metric of a chaotic computation: compared by order of magnitude (``decades``) only, values
+    at or below ``floor`` counting as equal."""
+    return {m: Tolerance(floor, kind=CHAOTIC, decades=decades) for m in ALL_METRICS}
 
 
 @dataclass(frozen=True)
@@ -78,6 +130,33 @@ class Accuracy:
     rel_omega: float | None = None
     rel_alpha: float | None = None
     rel_tau: float | None = None
+    #: A promise that grows with the path's conditioning, per quantity: (quantity, k, p) states
+    #: |dq| <= k eps cond^p (theta, rad) or k eps cond^p x the chain's peak |q| (omega, alpha, tau), eps the
+    #: float64 machine epsilon and cond the path's largest cond(dtheta/dP); the bound that holds is the
+    #: larger of this and the fixed abs_/rel_ one (``bound``).
+    cond_scaled: tuple[tuple[str, float, float], ...] = ()
+
+    def bound(self, quantity: str, cond: float = 1.0, peak=None):
+        """The promise for ``quantity`` on a path of condition ``cond``, with the chains' peaks ``peak``
+        ((3,) or scalar; needed for relative bounds): a scalar or (3,) array, or None if nothing is stated."""
+        eps = float(np.finfo(float).eps)
+        candidates = []
+        if getattr(self, "abs_" + quantity, None) is not None:
+            candidates.append(np.asarray(getattr(self, "abs_" + quantity), dtype=float))
+        relative = getattr(self, "rel_" + quantity, None) if quantity != "theta" else None
+        if relative is not None and peak is not None:
+            candidates.append(relative * np.asarray(peak, dtype=float))
+        for name, k, power in self.cond_scaled:
+            if name != quantity:
+                continue
+            scaled = k * eps * float(cond) ** power
+            if quantity == "theta":
+                candidates.append(np.asarray(scaled))
+            elif peak is not None:
+                candidates.append(scaled * np.asarray(peak, dtype=float))
+        if not candidates:
+            return None
+        return np.maximum.reduce(np.broadcast_arrays(*candidates))
 
     def text(self) -> str:
         units = {"theta": "rad", "omega": "rad/s", "alpha": "rad/s^2", "tau": "N m"}
@@ -85,6 +164,8 @@ class Accuracy:
                  if getattr(self, "abs_" + q, None) is not None]
         parts += [f"|d{q}| < {getattr(self, 'rel_' + q):g} of peak" for q in ("omega", "alpha", "tau")
                   if getattr(self, "rel_" + q) is not None]
+        parts += [f"|d{q}| < {k:g} eps cond^{p:g}" + ("" if q == "theta" else " of peak") + " if larger"
+                  for q, k, p in self.cond_scaled]
         return ", ".join(parts) or "none stated"
 
 
@@ -133,7 +214,12 @@ class PipelineSpec:
     summary : str
         One line: what the pipeline is.
     quantities : tuple of str
-        Which of ``QUANTITIES`` it computes.
+        Which of ``QUANTITIES`` it computes in some variant (every consumer that iterates the metrics
+        takes this union: a quantity a variant does not compute is NaN there, and skipped).
+    variant_quantities : callable, optional
+        ``variant_quantities(resolved_variant) -> tuple`` of the quantities that variant computes (a subset
+        of ``quantities``; e.g. ``mode_quantities``); None: every variant computes ``quantities``. Read it
+        through ``quantities_for``.
     packages : tuple of str
         Distribution names of the engines its results depend on (provenance, cache keys).
     sources : tuple of str
@@ -168,6 +254,7 @@ class PipelineSpec:
     styles: Mapping[str, Style] = field(default_factory=dict)
     summary: str = ""
     quantities: tuple[str, ...] = ("theta", "omega")
+    variant_quantities: Callable[[Mapping[str, str]], tuple[str, ...]] | None = None
     packages: tuple[str, ...] = ()
     sources: tuple[str, ...] = ()
     accuracy: Accuracy | Callable[[Mapping[str, str]], Accuracy | None] | None = None
@@ -192,6 +279,13 @@ class PipelineSpec:
             if not valid or overrides_key(changed) != key:
                 raise ValueError(f"pipeline {self.name!r}: style key {key!r} is not a variant's non-default "
                                  "values with keys sorted (e.g. 'flarm=azimuth,solver=lstsq')")
+
+    def quantities_for(self, variant: Mapping[str, str]) -> tuple[str, ...]:
+        """The quantities the resolved ``variant`` computes (its results; an input such as the torques of
+        a forward run is not one)."""
+        if self.variant_quantities is None:
+            return self.quantities
+        return tuple(q for q in self.quantities if q in self.variant_quantities(variant))
 
     def defaults(self) -> dict[str, str]:
         return {key: values[0] for key, values in self.variants.items()}

@@ -5,7 +5,7 @@ parameters, and a fingerprint of the package versions and of the code that case 
 the pipeline's own declared sources), so an interrupted sweep resumes where it stopped and a rerun with the
 same inputs does no work. A case that fails is recorded (``status``, ``message``) and the sweep goes on.
 
-What a table promises (issue 16):
+What a table promises:
 
 - One sweep at a time per folder: a lock (``DIR/.lock``, ``fcntl.flock``) is held for the whole sweep; a
   second sweep on the same folder refuses in one line.
@@ -15,12 +15,17 @@ What a table promises (issue 16):
   and row count of each table); a rerun keeps them only if all of that verifies, and rebuilds them otherwise.
   The manifest is removed before the tables are rewritten and written after them, so a sweep killed half-way
   never leaves a manifest that vouches for another sweep's tables.
+- Every input (payloads, robots, a CSV path's file, the case keys) is checked before the folder is made; a
+  sweep that fails before it has stored a case (an unreachable scheduler, a full disk, Ctrl-C) removes the
+  lock, ``cases/`` and the folder it made. A cached file or a table that is not a regular file (a FIFO, a
+  link, a device) is never opened: it is recomputed or rebuilt in place of what was there.
 - Stale temporary files of the folder are removed at the start (the lock guarantees they are orphans);
   worker processes die with their parent and ignore Ctrl-C (the parent alone reports it, in one line).
 
 Outputs in ``DIR`` (``study.paths.SweepDir``): ``metrics.csv`` (one row per case and chain),
-``samples.csv.gz`` (tidy per-sample data with the reference beside it), ``paper_comparison.csv`` (simplified
-against the typical model per chain: the paper's own comparison) and ``manifest.json`` (provenance).
+``samples.csv.gz`` (tidy per-sample data with the reference beside it), ``paper_comparison.csv`` (the study's
+declared pairing per chain, ``design.PAPER_COMPARISON``: simplified against the typical model) and
+``manifest.json`` (provenance).
 """
 
 from __future__ import annotations
@@ -29,25 +34,30 @@ import csv
 import gzip
 import io
 import json
+import os
 import sys
 import time
 from collections.abc import Mapping
+from contextlib import closing, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
 
-from study.experiments.cases import CASE_KEY, N_CHAINS, PATH_COLUMNS, Case, PipelineChoice, variant_columns
+from study.experiments.cases import (CASE_KEY, N_CHAINS, PATH_COLUMNS, Case, PipelineChoice, check_path_file,
+                                    parse_variants, row_variant, variant_columns)
 from study.errors import StudyError, VariantError
 from study.io import atomic_path, read_metrics, sha256_file, write_csv, write_json
+from study.experiments.design import PAPER_COMPARISON, PairComparison
 from study.experiments.metrics import METRIC_UNITS, pair_metrics
 from study.delta.robot import Robot
 from study.paths import SweepDir
-from study.pipelines import get_spec, parse_variant_args
+from study.pipelines import get_spec, study_packages
+from study.pipelines.result import variant_label
 from study.provenance import provenance
 from study.experiments.sweep.cache import (CacheEntry, aggregates_verify, cases_digest, code_fingerprint, folder_lock,
-                                          remove_stale_temporaries)
-from study.experiments.sweep.execute import RESULT_COLUMNS, SAMPLE_VALUES, Progress, run_cases
+                                          remove_irregular, remove_stale_temporaries)
+from study.experiments.sweep.execute import RESULT_COLUMNS, SAMPLE_VALUES, Progress, robot_of, run_cases
 
 @dataclass
 class SweepResult:
@@ -101,28 +111,25 @@ def _write_samples(entries: list[CacheEntry], metrics: pd.DataFrame, v_cols: lis
     return rows
 
 
-#: The typical model proper for the paper's comparison: with rods, velocities projected (its default).
-TYPICAL = PipelineChoice("exudyn")
-
-
-def paper_comparison(entries: list[CacheEntry], metrics: pd.DataFrame) -> pd.DataFrame:
-    """Every simplified variant against the typical model (``TYPICAL``) on each shared path, per chain:
-    the paper's Figures 6-7 comparison, as numbers. Linear in the number of cases: the typical model's
-    samples are read once per path."""
+def paper_comparison(entries: list[CacheEntry], metrics: pd.DataFrame,
+                     pairing: PairComparison = PAPER_COMPARISON) -> pd.DataFrame:
+    """Every variant of ``pairing.subject`` against ``pairing.against`` on each shared path, per chain (the
+    study's declared pairing, ``study.experiments.design.PAPER_COMPARISON``: simplified against the typical
+    model, the paper's Figures 6-7 as numbers). Linear in the number of cases: the other choice's samples
+    are read once per path."""
     columns = ["label", "variant", "robot", "path", "plan", "elevation", "chain", "max_abs_theta_difference",
                "max_abs_omega_difference"]
     by_key = {e.key: e for e in entries}
     cases = metrics.drop_duplicates("case")
-    typical_label = TYPICAL.resolved()
-    typical_variant = " ".join(f"{k}={typical_label[k]}" for k in sorted(typical_label))
-    typical = cases[(cases.pipeline == TYPICAL.name) & (cases.variant == typical_variant)
+    against = pairing.against
+    typical = cases[(cases.pipeline == against.name) & (cases.variant == variant_label(against.resolved()))
                     & (cases.status != "failed")]
     typical_of = {(r.robot, r.path, r.payload): r.case for r in typical.itertuples()}
     rows = []
     cols = ["t", "chain", "theta", "omega"]
     read = lambda key: pd.read_csv(by_key[key].samples, usecols=cols)  # noqa: E731
     loaded: dict[str, pd.DataFrame] = {}
-    for r in cases[(cases.pipeline == "simplified") & (cases.status != "failed")].itertuples():
+    for r in cases[(cases.pipeline == pairing.subject) & (cases.status != "failed")].itertuples():
         other = typical_of.get((r.robot, r.path, r.payload))
         if other is None:
             continue
@@ -164,12 +171,47 @@ def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | 
     unknown = sorted({c.robot for c in cases} - set(robots))
     if unknown:
         raise StudyError(f"cases name robot {unknown[0]!r}, which was not given")
+    # Every input is checked before the folder is made: a sweep refused here leaves nothing behind.
+    for case in dict.fromkeys(Case("", (), c.path, c.robot, c.payload) for c in cases):
+        robot_of(case, robots)  # a negative payload, or a payload on a robot without its mass model
+        check_path_file(case.path)  # a CSV path: a regular file of bounded size that parses
+    fingerprints = {name: code_fingerprint(name) for name in dict.fromkeys(c.pipeline for c in cases)}
+    keyed = {case.key(robots[case.robot], fingerprints[case.pipeline]): case for case in cases}
     folder = SweepDir(Path(out_dir))
     start = time.monotonic()
+    with _removed_if_nothing_stored(folder) as stored:
+        result = _sweep_in(folder, keyed, robots, fingerprints, jobs, scheduler, progress, options, start, stored)
+    return result
+
+
+@contextmanager
+def _removed_if_nothing_stored(folder: SweepDir):
+    """On a failure before any case was stored (an unreachable scheduler, a full disk, Ctrl-C in the first
+    cases), remove what this sweep created: the lock file, an empty ``cases/`` and the folder itself when it
+    holds nothing else. Yields a one-item list the sweep counts its stored cases in."""
+    missing_parents = []
+    parent = folder.root.absolute().parent
+    while not os.path.lexists(parent) and parent != parent.parent:
+        missing_parents.insert(0, parent)
+        parent = parent.parent
+    created = [*missing_parents, *(p for p in (folder.root, folder.cases, folder.lock) if not os.path.lexists(p))]
+    stored = [0]
+    try:
+        yield stored
+    except BaseException:
+        if stored[0] == 0:
+            for path in reversed(created):  # the lock, then cases/, then the folder and its new parents
+                try:
+                    path.rmdir() if path.is_dir() and not path.is_symlink() else path.unlink()
+                except OSError:  # not empty, or already gone: leave it
+                    pass
+        raise
+
+
+def _sweep_in(folder, keyed, robots, fingerprints, jobs, scheduler, progress, options, start, stored):
+    """The sweep proper, under the folder's lock (``sweep`` has checked its inputs)."""
     with folder_lock(folder):
         remove_stale_temporaries(folder)
-        fingerprints = {name: code_fingerprint(name) for name in dict.fromkeys(c.pipeline for c in cases)}
-        keyed = {case.key(robots[case.robot], fingerprints[case.pipeline]): case for case in cases}
         entries = [CacheEntry(folder.cases, key) for key in keyed]
         states = {e.key: e.state() for e in entries}
         recomputed = sum(state == "corrupt" for state in states.values())
@@ -179,11 +221,13 @@ def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | 
         todo = [(key, keyed[key]) for key, state in states.items() if state != "ok"]
         bar = Progress(len(todo), sys.stderr.isatty() if progress is None else progress)
         failed = done = 0
-        for key, output in run_cases(todo, robots, jobs, scheduler):
-            CacheEntry(folder.cases, key).store(output)
-            done += 1
-            failed += int((output.metrics.status == "failed").any())
-            bar.update(done, failed)
+        with closing(run_cases(todo, robots, jobs, scheduler)) as finished:  # closed: its workers stop
+            for key, output in finished:
+                CacheEntry(folder.cases, key).store(output)
+                stored[0] += 1
+                done += 1
+                failed += int((output.metrics.status == "failed").any())
+                bar.update(done, failed)
         bar.close()
 
         digest = cases_digest(list(keyed))
@@ -195,8 +239,10 @@ def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | 
             return SweepResult(metrics, folder.root, len(keyed), 0, len(keyed), len(failures),
                                time.monotonic() - start, failures)
 
-        # No manifest while the tables are rewritten: a kill here leaves tables nothing vouches for.
+        # No manifest while the tables are rewritten: a kill here leaves tables nothing vouches for. A link,
+        # FIFO or device at one of the tables' names is removed (the sweep writes its own file there).
         folder.manifest.unlink(missing_ok=True)
+        remove_irregular(folder.aggregates)
         metrics = _metrics_frame(entries)
         v_cols = variant_columns(metrics.columns)
         write_csv(metrics, folder.metrics)
@@ -215,7 +261,8 @@ def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | 
                     "cases_digest": digest, "tables": tables, "code_fingerprints": fingerprints,
                     "robots": {name: r.to_dict() for name, r in robots.items()},
                     "robot": next(iter(robots.values())).to_dict(), "units": UNITS,
-                    "pipelines": _pipeline_facts(metrics), "provenance": provenance()}, folder.manifest)
+                    "pipelines": _pipeline_facts(metrics), "provenance": provenance(study_packages())},
+                   folder.manifest)
     return SweepResult(metrics, folder.root, len(keyed), len(todo), len(keyed) - len(todo), len(failures),
                        seconds, failures, recomputed)
 
@@ -226,7 +273,7 @@ def _pipeline_facts(metrics: pd.DataFrame) -> dict:
     v_cols = variant_columns(metrics.columns)
     for _, r in metrics.drop_duplicates("label").iterrows():
         spec = get_spec(r.pipeline)
-        variant = {c[len("v_"):]: r[c] for c in v_cols if r[c] != ""}
+        variant = row_variant(r, v_cols)
         accuracy = spec.stated_accuracy(spec.resolve(variant))
         out[r.label] = {"pipeline": r.pipeline, "variant": variant, "packages": list(spec.packages),
                         "accuracy": accuracy.text() if accuracy else "none stated (a diagnostic variant)"}
@@ -254,9 +301,36 @@ UNITS = {"plan": "deg", "elevation": "deg", "speed": "m/s", "distance": "m", "du
          "tau": "N m", **METRIC_UNITS, "us_per_sample": "us", "setup_ms": "ms"}
 
 
+def grid_cases(names: list[str] | None, variant_args: list[str] | None, plans: str, elevations: str, path_at,
+               payloads: str, robots, max_cases: int, one_path: bool = False) -> list[Case]:
+    """The cases of a sweep over a grid of directions (``delta-study sweep`` without a preset).
+
+    ``names``: pipeline choices (default ``design.STUDY_CHOICES``), ``variant_args`` applied to each that
+    has the key (``check_choices``); ``plans``, ``elevations``, ``payloads``: ranges as text
+    (``parse_range``: deg, deg, kg); ``path_at(plan, elevation)`` the ``PathSpec`` of one direction;
+    ``one_path``: the path does not depend on the direction (a CSV path), the first direction only.
+    """
+    from study.experiments.cases import build_cases, check_case_count, parse_range
+    from study.experiments.design import STUDY_CHOICES
+
+    choices = check_choices([PipelineChoice.parse(n) for n in names or STUDY_CHOICES], variant_args)
+    plan_values = parse_range(plans, "--plan")
+    elevation_values = parse_range(elevations, "--elevation")
+    payload_values = tuple(parse_range(payloads, "--payload"))
+    # counted before any path is made (a product of sizes): 1e4 x 1e4 angles were built first
+    directions = {} if one_path else {"plans": len(plan_values), "elevations": len(elevation_values)}
+    check_case_count({"pipelines": len(choices), **directions, "robots": len(robots),
+                      "payloads": len(payload_values)}, max_cases)
+    if one_path:
+        paths = [path_at(plan_values[0], elevation_values[0])]
+    else:
+        paths = [path_at(p, e) for e in elevation_values for p in plan_values]
+    return build_cases(choices, list(dict.fromkeys(paths)), tuple(robots), payload_values, max_cases=max_cases)
+
+
 def check_choices(choices: list[PipelineChoice], variant_args: list[str] | None) -> list[PipelineChoice]:
     """Apply ``--variant KEY=VALUE`` to every chosen pipeline that has KEY; error if none has it."""
-    extra = parse_variant_args(variant_args)
+    extra = parse_variants(variant_args)
     if not extra:
         return choices
     used = set()
@@ -266,6 +340,8 @@ def check_choices(choices: list[PipelineChoice], variant_args: list[str] | None)
         overrides = dict(choice.overrides)
         for key, value in extra.items():
             if key in keys:
+                if overrides.get(key, value) != value:  # which one was meant cannot be told
+                    raise VariantError(f"--variant {key}={value} contradicts --pipeline {choice}")
                 overrides[key] = value
                 used.add(key)
         out.append(PipelineChoice(choice.name, tuple(sorted(overrides.items()))))

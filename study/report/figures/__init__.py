@@ -37,7 +37,7 @@ def _cell(value) -> str:
     if isinstance(value, int):
         return str(value)
     if isinstance(value, float):
-        from study.report.figures._common import fmt
+        from study.report.figures.common import fmt
         return fmt(value)
     return str(value).replace("|", "\\|")
 

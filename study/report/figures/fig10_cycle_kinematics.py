@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from study.report.figures._common import REFERENCE_LINE, legend_outside, plt, save, series_in
+from study.report.figures.common import REFERENCE_LINE, legend_outside, plt, save, series_in
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE
 

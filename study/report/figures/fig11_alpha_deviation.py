@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from study.experiments.cases import N_CHAINS
-from study.report.figures._common import (DECORATION, chain_angles_deg, fmt, legend_outside, plt, save,
-                                          series_in)
+from study.report.figures.common import (DECORATION, chain_angles_deg, fmt, legend_outside, plt, save,
+                                         series_in)
 from study.io import read_metrics
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE

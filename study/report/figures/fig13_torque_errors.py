@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from study.report.figures._common import fmt, legend_outside, plt, save, series_in
+from study.report.figures.common import fmt, legend_outside, plt, save, series_in
 from study.io import read_metrics
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from study.report.figures._common import fmt, legend_outside, plt, save, series_in
+from study.report.figures.common import fmt, legend_outside, plt, save, series_in
+from study.experiments.cases import variant_column
 from study.paths import ResultsDir
 from study.pipelines import get_spec
 
@@ -29,7 +30,7 @@ def make(results: Path, out: Path) -> dict:
     defaults = get_spec("simplified").defaults()
     same = np.ones(len(extras), dtype=bool)
     for key in set(defaults) - {"orientation", "solver", "position"}:
-        same &= (extras[f"v_{key}"] == defaults[key]).to_numpy()
+        same &= (extras[variant_column(key)] == defaults[key]).to_numpy()
     series = series_in(extras[same])
     fig, axes = plt.subplots(1, len(series), figsize=(3.6 * len(series) + 0.6, 3.6), squeeze=False, sharex=True,
                              sharey=True, layout="constrained")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from study.experiments.cases import PipelineChoice
 from study.errors import StudyError
-from study.report.figures._common import DECORATION, Series, plt, save
+from study.report.figures.common import DECORATION, Series, plt, save
 from study.paths import ResultsDir
 
 

@@ -11,7 +11,7 @@ import pandas as pd
 import matplotlib.ticker
 
 from study.experiments.cases import PipelineChoice
-from study.report.figures._common import Series, legend_outside, plt, save, variant_from_text
+from study.report.figures.common import Series, legend_outside, plt, save, variant_from_text
 from study.paths import ResultsDir
 
 SLOPE_FLOOR = 1e-10  # rad, rad/s: errors below this are Newton tolerance or roundoff, not discretisation
