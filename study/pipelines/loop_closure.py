@@ -22,7 +22,7 @@ from study.delta.kinematics import arm_accelerations, arm_rates, conditioning, f
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import MODES, Accuracy, PipelineSpec, absolute, mode_quantities
+from study.pipelines.spec import MODES, Accuracy, PipelineSpec, Style, absolute, mode_quantities
 
 VARIANTS: dict[str, tuple[str, ...]] = {"mode": MODES}
 #: What ``ok`` promises in forward mode: the integration error of RK4 at its default step (measured by its
@@ -122,6 +122,8 @@ def describe(robot: Robot, variant: dict) -> dict:
 
 SPEC = PipelineSpec(
     name="loop-closure", run=run, describe=describe, variants=VARIANTS, label="loop closure", colour="black",
+    # the reference is drawn black and dashed, no marker; its forward dynamics in a colour of its own
+    marker="", styles={"mode=forward": Style("#483d8b", "")},
     summary="closed-form inverse kinematics and velocity Jacobian (the reference); mode=forward: the "
             "reference forward dynamics under the reference torques", reference=True,
     quantities=("theta", "omega", "alpha", "tau"),

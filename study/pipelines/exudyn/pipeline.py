@@ -27,7 +27,7 @@ from study.pipelines.exudyn.forward import run_forward
 from study.pipelines.exudyn.model import Options, build_model, equation_counts, quiet, simulation_settings
 from study.pipelines.exudyn.monitor import StepMonitor, honest_status
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import MODES, SOLVER, Accuracy, PipelineSpec, Tolerance, absolute, mode_quantities
+from study.pipelines.spec import MODES, SOLVER, Accuracy, PipelineSpec, Style, Tolerance, absolute, mode_quantities
 
 VARIANTS: dict[str, tuple[str, ...]] = {
     # true first: the typical model of the paper's Table 1 (left column), the one Adams solved.
@@ -284,6 +284,8 @@ def _raw_tolerances(o: Options) -> dict[str, Tolerance]:
 
 SPEC = PipelineSpec(
     name="exudyn", run=run, describe=describe, variants=VARIANTS, label="Exudyn (typical model)",
+    marker="s", styles={"rods=false": Style("#ff9896", "o"), "velocity=raw": Style("#800000", "v"),
+                        "mode=forward": Style("#ff4500", "P")},
     colour="tab:red", summary="the typical model with connecting rods, in Exudyn",
     quantities=("theta", "omega", "alpha", "tau"), packages=("exudyn",),
     variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")), check=_check,

@@ -22,7 +22,7 @@ from study.pipelines.mujoco.forward import run_forward
 from study.pipelines.mujoco.options import Options
 from study.pipelines.mujoco.rig import build, constraint_residual, run_platform
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import MODES, Accuracy, PipelineSpec, mode_quantities, relative
+from study.pipelines.spec import MODES, Accuracy, PipelineSpec, Style, mode_quantities, relative
 
 __all__ = ["Options", "VARIANTS", "SPEC", "run", "describe", "stated_accuracy"]
 
@@ -161,6 +161,11 @@ def stated_accuracy(variant) -> Accuracy:
 
 SPEC = PipelineSpec(
     name="mujoco", run=run, describe=describe, variants=VARIANTS, label="MuJoCo", colour="tab:green",
+    marker="^", styles={"drive=arms": Style("#006d2c", "v"), "drive=arms,method=projected": Style("#98df8a", "o"),
+                        "rods=false": Style("#556b2f", "s"), "drive=arms,mode=forward": Style("#32cd32", "P")},
+    # projected with the arms driven: theta, omega, alpha are the command's (the reference's), not computed
+    from_reference=lambda variant: (("theta", "omega", "alpha") if variant.get("drive") == "arms"
+                                    and variant.get("method") == "projected" else ()),
     summary="an MJCF Delta with equality constraints, in MuJoCo",
     # tau: drive=arms only (drive=platform has no masses: its tau stays None, its torque metrics NaN)
     quantities=("theta", "omega", "alpha", "tau"), packages=("mujoco",),

@@ -34,7 +34,7 @@ from study.delta.trajectory import Trajectory
 from study.errors import ParameterError
 from study.pipelines.pinocchio import model as pm
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import MODES, Accuracy, PipelineSpec, absolute, mode_quantities
+from study.pipelines.spec import MODES, Accuracy, PipelineSpec, Style, absolute, mode_quantities
 
 VARIANTS: dict[str, tuple[str, ...]] = {"mode": MODES, "rods": ("true", "false")}
 
@@ -404,6 +404,7 @@ def describe(robot: Robot, variant: dict) -> dict:
 
 SPEC = PipelineSpec(
     name="pinocchio", run=run, describe=describe, variants=VARIANTS, label="pinocchio", colour="tab:cyan",
+    marker="p", styles={"mode=forward": Style("#008b8b", "h"), "rods=false": Style("#9edae5", "H")},
     summary="the Delta as a Pinocchio tree with six 3D point constraints (inverse: Newton and the KKT "
             "inverse dynamics; forward: constraintDynamics and RK4)",
     quantities=("theta", "omega", "alpha", "tau"),
