@@ -44,7 +44,8 @@ maps: setup
 report: sweep maps
 	$(CLI) paper
 	$(CLI) convergence
-	$(CLI) bench --out results/bench.json
+	# the report reads no cold-compile time: the bench skips that subprocess (~50 s) here
+	$(CLI) bench --no-cold-compile --out results/bench.json
 	$(CLI) report
 	$(CLI) html
 

@@ -140,6 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_path_args(bench)
     bench.add_argument("--json", action="store_true")
     bench.add_argument("--out", default=None, help="also write the JSON to this file")
+    bench.add_argument("--cold-compile", action=argparse.BooleanOptionalAction, default=True,
+                       help="also time the compiled solver's kernels compiled afresh in a subprocess (~50 s)")
 
     table = sub.add_parser("table", help="print a per-chain comparison of pipelines on one path")
     table.add_argument("--pipeline", action="append", default=None)
@@ -401,7 +403,7 @@ def cmd_bench(args) -> int:
     from study.io import write_json
 
     robot = _robot(args)
-    out = study_bench(robot, _trajectory(args, robot), args.pipeline, args.repeats)
+    out = study_bench(robot, _trajectory(args, robot), args.pipeline, args.repeats, args.cold_compile)
     if args.out:
         write_json(out, args.out)
     if args.json:

@@ -110,10 +110,12 @@ def cases_for(pipelines: list[str], variants: dict[str, dict[str, str]] | None =
     return out
 
 
-def study_bench(robot: Robot, trajectory: Trajectory, names: list[str] | None = None, repeats: int = 5) -> dict:
+def study_bench(robot: Robot, trajectory: Trajectory, names: list[str] | None = None, repeats: int = 5,
+                cold_compile: bool = True) -> dict:
     """The bench of ``delta-study bench``: kinematics like for like, every case on the robot without its
     mass model (no torques); then, apart under ``"torques"``, the torque pipelines with it (the cost of
-    each torque pipeline). ``names`` None: every pipeline and ``design.BENCH_TOPOLOGIES``."""
+    each torque pipeline). ``names`` None: every pipeline and ``design.BENCH_TOPOLOGIES``. ``cold_compile``:
+    also time the compiled kernels compiled afresh (``cold_compile_seconds``; the report does not use it)."""
     from dataclasses import replace
 
     from study.pipelines import get_spec, pipeline_names
@@ -123,7 +125,7 @@ def study_bench(robot: Robot, trajectory: Trajectory, names: list[str] | None = 
     names = list(names or [*pipeline_names(), *BENCH_TOPOLOGIES])
     spec_of = {n: get_spec(PipelineChoice.parse(n).name) for n in names}
     kinematic = [n for n in names if not spec_of[n].needs_inertia]
-    out = bench(replace(robot, inertia=None), trajectory, kinematic, repeats=repeats)
+    out = bench(replace(robot, inertia=None), trajectory, kinematic, repeats=repeats, cold_compile=cold_compile)
     torque = [n for n in names if "tau" in spec_of[n].quantities and not spec_of[n].reference]
     if robot.inertia is not None and torque:
         out["torques"] = bench(robot, trajectory, torque, repeats=repeats, cold_compile=False)
