@@ -23,7 +23,7 @@ test: setup
 
 # The long property run (hypothesis profile 'long'): random geometries and paths, every exact pipeline.
 property: setup
-	$(ONE_THREAD) $(BIN)/python -m pytest -q tests/test_properties.py --hypothesis-profile=long
+	$(ONE_THREAD) $(BIN)/python -m pytest -q tests/pipelines/test_properties.py --hypothesis-profile=long
 
 # The paper's path through every pipeline: a per-chain table against the loop closure.
 run: setup
@@ -61,7 +61,7 @@ report-check: setup
 # The report rendered in a real browser (headless Chromium, installed here if missing).
 html-check: setup
 	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
-	$(BIN)/python -m pytest -q tests/test_html.py
+	$(BIN)/python -m pytest -q tests/report/test_html.py
 
 regress: setup
 	$(CLI) regress --jobs $(JOBS)

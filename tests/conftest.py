@@ -14,7 +14,7 @@ def paper_path(robot):
     return straight_line(robot)
 
 
-# Hypothesis profiles of tests/test_properties.py (registered here: --hypothesis-profile is applied when pytest
+# Hypothesis profiles of tests/pipelines/test_properties.py (registered here: --hypothesis-profile is applied when pytest
 # configures itself, before test modules are imported). default: few examples, derandomized and without the
 # example database, so that `make test` is reproducible and fast; long: a real search (`make property`).
 try:

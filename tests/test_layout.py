@@ -113,3 +113,24 @@ def test_the_layer_rule_sees_an_upward_import(tmp_path):
     assert _layer(_module(path)) == LAYERS.index("pipelines")
     assert _layer("study.experiments.compare") > _layer(_module(path))
     assert _layer("study.io") == -1 and _layer("study") == LAYERS.index("face") and _layer("numpy") is None
+
+
+#: Test files of the face and the leaves stay at the top of tests/, beside the shared helpers.
+TOP_LEVEL_TESTS = {"test_api.py", "test_cli.py", "test_contract.py", "test_examples.py", "test_io.py",
+                   "test_layout.py", "test_makefile.py"}
+
+
+def test_tests_mirror_the_packages():
+    # tests/<layer>/ for delta, pipelines (tests/pipelines/<name>/ for a pipeline folder), experiments,
+    # report; every other test file is one of the face's or the leaves'. Basenames are unique (pytest
+    # imports test files by basename).
+    tests = ROOT / "tests"
+    files = sorted(tests.rglob("test_*.py"))
+    assert len({f.name for f in files}) == len(files), "two test files share a basename"
+    for f in files:
+        folder = f.parent.relative_to(tests).parts
+        if not folder:
+            assert f.name in TOP_LEVEL_TESTS, f"{f.name}: put it under tests/<layer>/ (delta, pipelines, experiments, report)"
+            continue
+        assert folder[0] in LAYERS[:-1], f"{f.relative_to(ROOT)}: tests/{folder[0]} mirrors no layer of study/"
+        assert (STUDY.joinpath(*folder)).is_dir(), f"{f.relative_to(ROOT)}: study/{'/'.join(folder)} does not exist"

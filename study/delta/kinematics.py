@@ -74,7 +74,7 @@ COND_LIMIT = 1e5
 
 def _real(x) -> np.ndarray:
     """``x`` as a float array: float64, or numpy's extended ``longdouble`` when given one (the closed form
-    then runs in extended precision, the reference for its own roundoff; tests/test_loop_closure.py)."""
+    then runs in extended precision, the reference for its own roundoff; tests/delta/test_loop_closure.py)."""
     x = np.asarray(x)
     return x if x.dtype == np.longdouble else np.asarray(x, dtype=float)
 

@@ -35,7 +35,7 @@ loop turns that into an error of order (jerk T / 2) / Kp. ``hold="midpoint"`` (t
 desired motion at t_k + T/2 and predicts the measured state to it (theta + omega T/2 + alpha_prev T^2/8,
 omega + alpha_prev T/2 with alpha_prev the acceleration the controller commanded at the previous tick,
 alpha_c under computed torque, alpha_d otherwise): the held torque is then the one the interval's middle needs, and the residual error is of the
-order of the torque's rate times T^2 (``tests/test_control.py`` measures both).
+order of the torque's rate times T^2 (``tests/experiments/test_control.py`` measures both).
 
 Statuses (``ControlResult.status``)
 -----------------------------------

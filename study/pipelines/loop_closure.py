@@ -33,7 +33,7 @@ FORWARD_ACCURACY = Accuracy(abs_theta=1e-10, rel_omega=1e-9, rel_alpha=1e-8)
 
 #: What the reference promises: the fixed roundoff bounds, or, where larger, bounds that grow with the path's
 #: cond(dtheta/dP) (``Accuracy.cond_scaled``). Measured against the same closed form evaluated in numpy's
-#: 80-bit longdouble (tests/test_loop_closure.py), on 300 seeded random lines from home ending 1e-1 to
+#: 80-bit longdouble (tests/delta/test_loop_closure.py), on 300 seeded random lines from home ending 1e-1 to
 #: 1e-9 m short of the boundary (cond 3.6 to 4.4e4), four laws: |dtheta| <= 0.98 eps cond,
 #: |domega| <= 0.54 eps cond^2 peak|omega|, |dalpha| <= 0.22 eps cond^3 peak|alpha|, and (the torques of
 #: the float64 dynamics on the float64 against the rounded 80-bit kinematics) |dtau| <= 0.15 eps cond^3

@@ -13,7 +13,7 @@ Bodies and their mass (``build_mass_model``; body frames and reference points as
   axis normal to the arm, none along the arm (a slender arm). The arm only ever rotates about its fixed
   axis, so its angular velocity and acceleration are along that axis: only the axial inertia enters the
   torque (the transverse inertia times omega or alpha is a moment normal to the axis, carried by the
-  revolute joint; ``tests/test_simplified_torques.py`` changes it and the torques do not move).
+  revolute joint; ``tests/pipelines/simplified/test_simplified_torques.py`` changes it and the torques do not move).
 - forearm ij: a uniform slender rod, mass ``forearm_mass`` at its midpoint (the reference point),
   transverse inertia m Lf^2 / 12, none about its own axis; ``rod_mass=lumped`` adds half of each of the
   chain's two connecting rods, ``rod_mass / 2`` at the points d1 and d2 from b_ij on the forearm axis

@@ -8,7 +8,7 @@ elevation -85-85 deg), a constant-speed line or a cycloidal rest-to-rest line, 3
 loop closure refuses are filtered out (they are not the question here).
 
 Profiles (registered in ``tests/conftest.py``): ``default`` (few examples, derandomized, for ``make test``)
-and ``long`` (``pytest tests/test_properties.py --hypothesis-profile=long``). Failing examples found by a
+and ``long`` (``pytest tests/pipelines/test_properties.py --hypothesis-profile=long``). Failing examples found by a
 long run are kept below as explicit ``@example`` regression cases.
 """
 

@@ -111,7 +111,7 @@ def test_forward_mode_reports_no_torques():
     assert spec.quantities_for(spec.resolve({})) == ("theta", "omega", "alpha", "tau")
 
 
-# ---- property: on random valid geometries and reachable lines, ok keeps its word (tests/test_properties.py) ----
+# ---- property: on random valid geometries and reachable lines, ok keeps its word (tests/pipelines/test_properties.py) ----
 hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import assume, event, example, given  # noqa: E402
 from test_properties import PAPER, PATHS, SETTINGS, line as property_line, scaled_robot, violations  # noqa: E402
