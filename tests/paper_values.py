@@ -1,5 +1,5 @@
 """The check values of the paper's path (constant 0.8 m/s, plan 45 deg, elevation 45 deg, 0.25 s from home),
-as issue 2 quotes them: one place for every test that compares a pipeline with them."""
+as the study states them: one place for every test that compares a pipeline with them."""
 
 #: theta_i(0.25 s) (deg), quoted to 4 decimals: compare to half a unit of the last digit.
 THETA_END_DEG = (-37.3024, -19.1356, -12.3278)

@@ -1,4 +1,4 @@
-"""Reference inverse dynamics of the Delta in closed form: the actuator torques of the mass model of issue 12.
+"""Reference inverse dynamics of the Delta in closed form: the actuator torques of the study's mass model.
 
 The robot has three degrees of freedom, the arm angles theta; every body's motion follows from theta,
 omega, alpha and the platform's P, V, A (closed-form kinematics, ``study.delta.kinematics``). The torques come

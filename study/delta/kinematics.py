@@ -10,7 +10,7 @@ chain i is
 
 solved by the tangent half-angle s = tan(theta/2): (C - A) s^2 + 2 B s + (C + A) = 0, D = A^2 + B^2 - C^2.
 
-The branch (issue 13), defined geometrically. The left side f(theta) = A cos + B sin + C is |d|^2 - Lf^2
+The branch, defined geometrically. The left side f(theta) = A cos + B sin + C is |d|^2 - Lf^2
 for the forearm vector d = b_i - c_i (c_i = P + r cos(delta) e_r the lower-joint midpoint), so
 f'(theta) = 2 d . db/dtheta. Its two roots have f' = -sqrt(D) and +sqrt(D): they meet only where D = 0,
 with arm and forearm aligned in the chain plane (the workspace boundary). The **elbow-out** branch is the
@@ -28,8 +28,8 @@ might take, "the knee farther from the base axis" (outside the cylinder through 
 branch: at z = 0 the two knees mirror about the horizontal line a_i -> c_i and are equally far from the
 axis, so that rule switches root there, inside the workspace, and theta jumps from theta to -theta (by
 90 deg for chains 2 and 3 on the vertical line x = 0.7 cos 30 deg, y = 0.7 sin 30 deg m through z = 0,
-where this root moves by at most 1.5e-3 rad per 0.5 mm); that is the "inner knee above the base plane" of
-issue 13.
+where this root moves by at most 1.5e-3 rad per 0.5 mm); that is the "inner knee above the base plane"
+case.
 
 Velocities follow from differentiating the constant forearm length: with d = b_i - (P + r cos(delta) e_r)
 the forearm vector and db/dtheta = L (-sin(theta) e_r - cos(theta) e_z),
@@ -62,7 +62,7 @@ SINGULAR_TOLERANCE = 1e-6
 #: into the pose, and once more into the rates). At kappa = 30 that bound is 1e-8 of the peak rate (measured
 #: below 1e-9 up to kappa 43). MuJoCo's soft constraints met their stated 1e-3 of the peak rate on every
 #: measured path below 30 (worst 6.4e-4 at kappa 13), missed it on 2 of the 3 between 40 and 90 and on every
-#: one above 90 (3.5e-3 .. 99 %; the issue's path at plan 224.24 has kappa 1.5e3, MuJoCo 93 % off).
+#: one above 90 (3.5e-3 .. 99 %; the near-boundary path at plan 224.24 has kappa 1.5e3, MuJoCo 93 % off).
 #: 30 is 9 times the report's worst path, so no report path is flagged.
 COND_FLAG = 30.0
 #: Refuse (UnreachableError) a path with kappa above this: there tol_residual * kappa^2 = 0.1, so no

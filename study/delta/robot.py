@@ -59,7 +59,7 @@ INERTIA_MAX: dict[str, float] = {"gravity": 1e3, "arm_mass": 1e6, "arm_inertia":
 
 @dataclass(frozen=True)
 class Inertia:
-    """The mass model of the Delta (issue 12), SI units; frictionless joints.
+    """The study's mass model of the Delta, SI units; frictionless joints.
 
     Attributes
     ----------
@@ -269,7 +269,7 @@ def check_inertia(inertia: Inertia) -> None:
 
 
 def with_payload(robot: Robot, kg: float) -> Robot:
-    """The same robot carrying ``kg`` more on its platform (issue 12's ``--payload``).
+    """The same robot carrying ``kg`` more on its platform (the command line's ``--payload``).
 
     Raises
     ------

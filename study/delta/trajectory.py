@@ -3,7 +3,7 @@
 The paper's path (section 9): a straight line from home, plan angle 45 deg, elevation 45 deg (upward),
 0.8 m/s for 0.25 s (20 cm), sampled every 1 ms.
 
-Paths made here (issue 11), each with analytic position, velocity and acceleration of P:
+Paths made here, each with analytic position, velocity and acceleration of P:
 
 - ``line`` under a motion law: ``constant`` (full speed from t = 0, the paper's path, ``straight_line``) or
   a rest-to-rest law over a distance D in a duration T. A rest-to-rest law is a normalised profile

@@ -1,4 +1,4 @@
-"""Workspace maps of a robot (issue 13): what a designer looks at first, on two slices of the workspace.
+"""Workspace maps of a robot: what a designer looks at first, on two slices of the workspace.
 
 Slices
 ------

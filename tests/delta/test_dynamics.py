@@ -214,7 +214,7 @@ def robot_file(tmp_path, old="", new=""):
 
 def test_mass_model_is_read_in_si_and_written_to_manifests(robot, tmp_path):
     I = robot.inertia
-    # issue 12's assumed D3S-800 values
+    # the study's assumed D3S-800 values
     assert (I.gravity, I.arm_mass, I.arm_com, I.arm_inertia, I.forearm_mass, I.rod_mass, I.platform_mass) == (
         9.81, 1.2, 0.15, 0.06, 0.18, 0.02, 0.6)
     assert robot.to_dict()["inertia"]["platform_mass"] == 0.6

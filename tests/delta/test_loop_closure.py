@@ -1,4 +1,4 @@
-"""The closed-form reference against the issue's check values, finite differences and forward kinematics."""
+"""The closed-form reference against the study's check values, finite differences and forward kinematics."""
 
 import math
 
@@ -61,7 +61,7 @@ def test_path_along_a_chain_plane_keeps_others_symmetric(robot):
     assert np.abs(theta[:, 1] - theta[:, 2]).max() < 1e-12
 
 
-# ---- accelerations (issue 11) ----
+# ---- accelerations ----
 
 def random_rest_to_rest_paths(robot, count, seed):
     """Seeded rest-to-rest lines (random start inside the workspace, direction, law, distance, duration)
@@ -165,7 +165,7 @@ def test_arm_accelerations_on_a_csv_path_follow_its_spline(robot, tmp_path):
     assert np.abs(result.alpha[::500] - exact_alpha).max() < 0.05 * np.abs(exact_alpha).max()
 
 
-# ---- conditioning along the path (issue 16) ----
+# ---- conditioning along the path ----
 
 def test_condition_number_against_a_finite_difference_jacobian(robot):
     theta, P = random_reachable_points(robot, 20, seed=8)
@@ -201,7 +201,7 @@ def test_no_report_path_is_flagged(robot):
 
 
 def test_path_near_the_boundary_is_flagged(robot):
-    # Issue 16's example: MuJoCo 93 % off with status ok, kappa 1.5e3 at the last sample.
+    # The regression example: MuJoCo 93 % off with status ok, kappa 1.5e3 at the last sample.
     path = straight_line(robot, plan=math.radians(224.24), elevation=math.radians(41.1),
                          speed=1.933969846232269, duration=0.25)
     conditioning = lc.check_reachable(robot, path)
@@ -271,7 +271,7 @@ def test_condition_limit_refuses_in_one_line(robot):
     assert "t = 0.2500 s" in message and "chain 3" in message and "\n" not in message
 
 
-# ---- the branch, defined geometrically (issue 13) ----
+# ---- the branch, defined geometrically ----
 
 def test_inverse_kinematics_is_on_the_elbow_out_branch_everywhere(robot):
     # Seeded points over the whole reachable set, above the base plane too (~40 % of them).
@@ -296,7 +296,7 @@ def test_inverse_kinematics_is_on_the_elbow_out_branch_everywhere(robot):
 
 
 def test_branch_is_continuous_through_the_base_plane(robot):
-    # Issue 13's "inner knee above the base plane": the knee farther from the axis switches root at z = 0.
+    # The "inner knee above the base plane" case: the knee farther from the axis switches root at z = 0.
     from study.delta.trajectory import Trajectory
     n, rho = 401, 0.7
     z = np.linspace(-0.1, 0.1, n)

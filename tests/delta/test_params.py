@@ -40,8 +40,8 @@ def test_table2_values_in_si(robot):
     assert np.allclose(np.degrees(robot.alpha), [30, 150, 270])
 
 
-def test_home_pose_matches_issue_value(robot):
-    # Issue 2 states P_home = (0, 0, -0.845243) m; it follows from Lf^2 = (R + L - r cos delta)^2 + z^2.
+def test_home_pose_matches_check_value(robot):
+    # The study's check value P_home = (0, 0, -0.845243) m; it follows from Lf^2 = (R + L - r cos delta)^2 + z^2.
     assert robot.home == pytest.approx([0.0, 0.0, -0.845243], abs=5e-7)
 
 
@@ -84,7 +84,7 @@ def test_robot_is_frozen(robot):
     assert math.isclose(math.sin(robot.delta), robot.Lr / 2 / robot.r)
 
 
-# ---- issue 16: a robot file is read only if it is a small regular UTF-8 file of TOML numbers ----
+# ---- a robot file is read only if it is a small regular UTF-8 file of TOML numbers ----
 
 def _run_cli_limited(*args):
     """``python -m study ARGS`` in a child with 2 GiB of address space and a time limit, so that an input

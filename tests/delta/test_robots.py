@@ -1,4 +1,4 @@
-"""The robot library (issue 13): every robot file loads and runs, names resolve, the RL5-1450's derived
+"""The robot library: every robot file loads and runs, names resolve, the RL5-1450's derived
 parameters reproduce the CIIRC data set, and the workspace extent agrees with forward kinematics."""
 
 from __future__ import annotations

@@ -45,7 +45,7 @@ def test_unreachable_path_names_first_time_and_point(robot):
     check_reachable(robot, straight_line(robot, elevation=math.radians(-80), duration=t_bad - 1e-3))
 
 
-# ---- bounded, whole-step sampling (issue 16) ----
+# ---- bounded, whole-step sampling ----
 
 @pytest.mark.parametrize("duration, dt, words", [
     (0.5, 0.3, "whole number"),           # today's silent sampling past the duration

@@ -1,4 +1,4 @@
-"""Workspace maps (issue 13): the Jacobian measures against finite differences and closed forms at home, the
+"""Workspace maps: the Jacobian measures against finite differences and closed forms at home, the
 working height, the tables and manifest the maps write, and the figures that read them."""
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ MUJOCO = {"mode": "forward", "drive": "arms"}
 
 
 def cycloidal_line(robot):
-    """The issue's 0.3 s cycloidal line."""
+    """The 0.3 s cycloidal line: 0.2 m at plan 117, elevation 20."""
     return line(robot, law="cycloidal", plan=math.radians(117), elevation=math.radians(20), distance=0.2,
                 duration=0.3)
 
@@ -56,7 +56,7 @@ def test_mujoco_forward_reproduces_the_reference_motion(robot, make):
     assert result.status == "ok", result.message
     assert result.tau is None and result.extra["tau_input"].shape == (trajectory.n, 3)
     metrics = chain_metrics(result, reference)
-    # the issue's figures for MuJoCo (soft constraints): 1e-4 rad and 1e-3 of the peak rate; measured at the
+    # the stated figures for MuJoCo (soft constraints): 1e-4 rad and 1e-3 of the peak rate; measured at the
     # default 2.5e-4 s: 9.8e-6 rad and 1.1e-4 on the cycle, 8.9e-7 rad and 2.8e-6 on the line
     assert metrics.max_abs_theta_error.max() <= 1e-4
     assert metrics.rel_max_omega_error.max() <= 1e-3
@@ -119,7 +119,7 @@ def test_exudyn_forward_reproduces_the_reference_motion_and_its_power_on_a_line(
     assert result.status == "ok", result.message
     assert result.tau is None and result.extra["tau_input"].shape == (trajectory.n, 3)
     metrics = chain_metrics(result, reference)
-    # the issue's figures for Exudyn: 1e-6 rad and 1e-5 of the peak rate (README: measured)
+    # the stated figures for Exudyn: 1e-6 rad and 1e-5 of the peak rate (README: measured)
     assert metrics.max_abs_theta_error.max() <= 1e-6
     assert metrics.rel_max_omega_error.max() <= 1e-5
     assert np.max(result.residual) <= 1e-9  # index 3: the loops closed to the Newton tolerance

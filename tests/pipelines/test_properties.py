@@ -1,4 +1,4 @@
-"""Property tests (issue 13): on random valid geometries and random reachable paths, every exact pipeline agrees
+"""Property tests: on random valid geometries and random reachable paths, every exact pipeline agrees
 with the loop closure within its stated accuracy, refuses with a one-line StudyError, or reports a non-ok
 status. Never status ``ok`` with a wrong number.
 
@@ -134,7 +134,7 @@ def test_exudyn_keeps_its_word(scales, law, plan, elevation, speed, samples):
     check_pipeline("exudyn", scales, law, plan, elevation, speed, samples)
 
 
-# Findings of this property (issue 13), kept as regression examples: each was a silent wrong number or a
+# Findings of this property, kept as regression examples: each was a silent wrong number or a
 # two-line refusal before the MuJoCo pipeline computed its own accuracy indicator (its status now says
 # 'inaccurate' where the figure is not met), drove the platform with an exact feed-forward on accelerating
 # paths, and wrote valid inertias for every geometry.
@@ -167,7 +167,7 @@ def test_mujoco_keeps_its_word(scales, law, plan, elevation, speed, samples):
     check_pipeline("mujoco", scales, law, plan, elevation, speed, samples)
 
 
-# ---- the status rule near the workspace boundary (issue 16) ---------------------------------------
+# ---- the status rule near the workspace boundary ----------------------------------------------------
 
 def boundary_distance(robot, u: np.ndarray) -> float:
     """How far from home along the unit vector ``u`` the first chain loses its loop (bisection on the
@@ -217,7 +217,7 @@ def check_near_boundary(name, plan, elevation, gap_exponent, samples):
 
 NEAR = dict(plan=st.floats(0.0, 360.0), elevation=st.floats(-60.0, 60.0), gap_exponent=st.floats(1.0, 9.0),
             samples=st.integers(4, 12))
-#: The issue's example direction, ending 1e-8 m short of the boundary.
+#: The regression example's direction, ending 1e-8 m short of the boundary.
 NEAR_EXAMPLE = dict(plan=224.24, elevation=41.1, gap_exponent=8.0, samples=6)
 
 
@@ -231,11 +231,11 @@ def test_near_the_boundary_ok_keeps_its_word(name):
     prop()
 
 
-# ---- the branch case of issue 13, kept as a regression example ----------------------------------
+# ---- the branch case above the base plane, kept as a regression example ------------------------------
 
 @pytest.mark.parametrize("name", ["simplified", "exudyn", "mujoco"])
 def test_the_branch_case_above_the_base_plane(name):
-    """Issue 13: above the base plane, far off axis, an implementation that picks the knee by 'outside the
+    """Above the base plane, far off axis, an implementation that picks the knee by 'outside the
     cylinder through the base joints' takes the other root (theta jumps to about -theta). The closed form
     keeps the elbow-out branch (study.delta.kinematics.branch_indicator > 0); every exact pipeline, assembled
     from it, must agree with it there within its stated accuracy, or refuse, or say so. The start

@@ -1,4 +1,4 @@
-"""Issue 9: a fifth pipeline is one declaration. A toy pipeline, written and registered here with its spec
+"""A fifth pipeline is one declaration. A toy pipeline, written and registered here with its spec
 and nothing else changed, runs through the sweep (its rows carry their variant columns), the regression (its
 own tolerance is the one used) and the report; its cache key follows its declared source file."""
 

@@ -16,7 +16,7 @@ arm-ground joint is a ``JointGeneric`` with all six axes locked and the rotation
 same Hermite interpolant of the closed-form theta_i(t) (``arm_motion``); the platform is free and its
 position is Exudyn's (the kinematic check of that variant).
 
-Masses (issue 12): with a mass model (``robot.inertia``) the bodies carry it (``study_inertia``: arms with
+Masses: with a mass model (``robot.inertia``) the bodies carry it (``study_inertia``: arms with
 their centre of mass and inertia about the joint, forearms and rods uniform slender rods with a tiny axial
 inertia ``Options.axial_inertia``, the platform a point mass with a tiny rotational inertia) and gravity
 is the model's; without one, the ``Options`` densities (they do not change the kinematics).
@@ -88,12 +88,12 @@ class Options:
     dof_threshold : float
         Threshold of ``ComputeSystemDegreeOfFreedom`` (singular values / largest), Exudyn's default.
     abs_theta, abs_omega, abs_alpha : float
-        The promise of ``status == "ok"``: theta within 1e-8 rad, omega within 1e-6 rad/s (issue 4's
-        thresholds) and, projected, alpha within 1e-5 rad/s^2 (issue 11) of the exact kinematics, as
+        The promise of ``status == "ok"``: theta within 1e-8 rad, omega within 1e-6 rad/s (the
+        acceptance thresholds) and, projected, alpha within 1e-5 rad/s^2 of the exact kinematics, as
         predicted per sample by the step's indicator (``honest_status``).
     rel_tau : float
-        With a mass model: tau within this fraction of each chain's peak |tau| on the path (issue 12's
-        1e-6). Projected, the torques are evaluated at the consistent state, so their error is that of the
+        With a mass model: tau within this fraction of each chain's peak |tau| on the path (by
+        default 1e-6). Projected, the torques are evaluated at the consistent state, so their error is that of the
         accelerations (checked above) times the inertia (measured ~4e-9 of peak, EXUDYN.md); raw, the
         integrator's multipliers are compared per sample with the consistent ones (``inaccurate``).
 
@@ -107,7 +107,7 @@ class Options:
     rod_density, rod_radius : solid aluminium rod (kg/m^3, m).
     platform_density, platform_thickness : aluminium disc of radius r (kg/m^3, m).
 
-    Mass model devices (``study_inertia``; the mass model of issue 12 has none of these inertias):
+    Mass model devices (``study_inertia``; the study's mass model has none of these inertias):
 
     axial_inertia : float
         kg m^2 about the own axis of each forearm and connecting rod (uniform slender rods: zero in the
@@ -326,7 +326,7 @@ class DeltaModel:
 
 
 def study_inertia(robot: Robot, options: Options, rods: bool = True) -> dict:
-    """The study's mass model (``robot.inertia``, issue 12) as one ``RigidBodyInertia`` per body kind.
+    """The study's mass model (``robot.inertia``) as one ``RigidBodyInertia`` per body kind.
 
     Local frames as in ``initial_states`` (node at the body's reference point, local x the long axis):
 

@@ -59,7 +59,7 @@ def _ep_rate_matrix(p: np.ndarray) -> np.ndarray:
 #: constraints g(q, qdot, t) = C_q qdot + C_t: gamma = -(g(q + s qdot) - g(q - s qdot)) / (2 s) at fixed t
 #: (the drive rows' explicit time part is added exactly). Truncation s^2 |d3g/ds3| / 6, with the third
 #: derivative ~ |qdot|^3 / Lf^2 ~ 10, gives ~2e-10; roundoff ~1e-16 |C_q qdot| / s ~ 1e-11: both far below
-#: the 1e-5 rad/s^2 figure of issue 11.
+#: the 1e-5 rad/s^2 the accelerations are held to.
 GAMMA_STEP = 1e-5
 
 #: The cumulative Jacobian (below) is reset to zero this often (steps): its roundoff grows like

@@ -106,7 +106,7 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict,
             raise SolverError(f"exudyn: {text[0] if text else type(exc).__name__}") from None
         finally:
             # The user function holds the monitor, which holds the system: without this every case
-            # kept its whole Exudyn system alive (~2.2 MiB per case, issue 14).
+            # kept its whole Exudyn system alive (~2.2 MiB per case).
             mbs.SetPostStepUserFunction(0)
             mbs.SetPreStepUserFunction(0)
         solve_seconds = time.perf_counter() - start

@@ -163,7 +163,7 @@ def _disc_inertia(mass: float, radius: float, thickness: float) -> tuple[float, 
     """Principal inertias (kg m^2) of a solid disc (cylinder of ``radius`` and ``thickness``, axis z):
     m (3 r^2 + h^2) / 12 twice and m r^2 / 2. A + B - C = m h^2 / 6 > 0: a disc of zero thickness would
     sit exactly on MuJoCo's triangle-inequality bound, where rounding the written numbers can break it
-    (the bug of issue 16: 7 of 20 random geometries refused)."""
+    (an earlier bug: 7 of 20 random geometries refused)."""
     transverse = mass * (3.0 * radius**2 + thickness**2) / 12.0
     return transverse, transverse, mass * radius**2 / 2.0
 
@@ -215,7 +215,7 @@ def _rig_inertials(robot: Robot, s: ModelSettings) -> _Inertials:
 
 
 def _robot_inertials(robot: Robot, s: ModelSettings) -> _Inertials:
-    """The mass model of ``robot.inertia`` (issue 12) as MuJoCo inertials.
+    """The mass model of ``robot.inertia`` as MuJoCo inertials.
 
     - arm: ``arm_mass`` at ``arm_com`` along the arm; about the hinge axis (body y) ``arm_inertia``, i.e.
       ``arm_inertia - arm_mass arm_com^2`` about the centre of mass (parallel axes); the other two principal

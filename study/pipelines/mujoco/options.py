@@ -61,7 +61,7 @@ class Options:
         Singular values of the dependent Jacobian below rank_tolerance * s_max count as zero (rank, and
         the least-squares cut-off; also in the accuracy indicator).
     abs_theta : float
-        The promise of ``status == "ok"`` for theta (rad): the issue's acceptance threshold 1e-5 rad.
+        The promise of ``status == "ok"`` for theta (rad): the acceptance threshold 1e-5 rad.
     rel_omega : float
         The promise for omega, as a fraction of the chain's peak |omega| (1e-3).
     rel_alpha : float
@@ -76,7 +76,7 @@ class Options:
     approach_angle_step : float
         drive=arms: largest arm-angle step (rad) of the continuation from home to the start's angles.
     rel_tau : float
-        drive=arms: the promise for tau, as a fraction of the chain's peak |tau| (issue 12: 1e-3).
+        drive=arms: the promise for tau, as a fraction of the chain's peak |tau| (1e-3).
     tracking_kp, tracking_kv : float
         drive=arms, method=native: the servo correcting the tracking simulation (N m/rad, N m s/rad). The
         feed-forward carries the motion; the servo only holds the soft-constraint drift, so it is weak:

@@ -143,9 +143,9 @@ FORWARD_ACCURACY = Accuracy(abs_theta=1e-4, rel_omega=1e-3, rel_alpha=1e-3)
 def stated_accuracy(variant) -> Accuracy:
     """What ``status == "ok"`` promises per variant (``Options`` defaults).
 
-    drive=platform: what its indicator checks (issues 5 and 11): soft constraints stepped at 1 ms, qacc
+    drive=platform: what its indicator checks: soft constraints stepped at 1 ms, qacc
     read out; alpha within 1e-3 of the chain's peak (measured 2e-5 to 8e-5). drive=arms adds tau within
-    1e-3 of the chain's peak (issue 12; measured: projected 4e-12, the tracking simulation 2e-5 to 3e-4 at
+    1e-3 of the chain's peak (measured: projected 4e-12, the tracking simulation 2e-5 to 3e-4 at
     1 ms samples, models/mujoco/README.md).
     """
     options = Options()

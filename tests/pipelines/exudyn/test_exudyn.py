@@ -1,4 +1,4 @@
-"""Pipeline ``exudyn`` (issue 4): the typical Delta model in Exudyn against the loop-closure reference.
+"""Pipeline ``exudyn``: the typical Delta model in Exudyn against the loop-closure reference.
 
 Paths are short (0.05 s = 51 samples at dt = 1 ms) to keep the file fast; the paper's full path runs once.
 """
@@ -20,14 +20,14 @@ from study.delta.trajectory import Trajectory, straight_line
 from paper_values import OMEGA_0
 from reference_paths import cycloidal_line
 
-# Issue 4's acceptance thresholds at dt = 1 ms (measured: ~1e-10 rad and ~1e-10 rad/s at worst).
+# The acceptance thresholds at dt = 1 ms (measured: ~1e-10 rad and ~1e-10 rad/s at worst).
 THETA_TOL = 1e-8  # rad
 OMEGA_TOL = 1e-6  # rad/s
 
 PATHS = [(0, -30), (30, 0), (45, 45), (150, 80), (270, 20)]  # (plan, elevation) in deg
 TYPICAL = {"rods": "true", "velocity": "projected", "drive": "platform"}
 RAW = {"rods": "true", "velocity": "raw", "drive": "platform"}
-ALPHA_TOL = 1e-5  # rad/s^2, issue 11's figure for the projected accelerations (measured ~1e-8)
+ALPHA_TOL = 1e-5  # rad/s^2, the stated figure for the projected accelerations (measured ~1e-8)
 
 
 def _reference(robot, trajectory):
@@ -161,7 +161,7 @@ def test_hermite_prescription_is_exact_at_samples_and_its_rate_is_the_derivative
         assert path.offset_rate(t_mid, 0) == pytest.approx(difference, abs=1e-8)
 
 
-# ---- accelerations (issue 11) ----
+# ---- accelerations ----
 
 @pytest.mark.parametrize("plan, elevation, rods", [(117, 20, "true"), (270, 80, "false")])
 def test_projected_accelerations_match_the_closed_form_on_rest_to_rest_lines(robot, plan, elevation, rods):
@@ -196,7 +196,7 @@ def test_arm_rates_from_euler_parameters_are_exudyns_own(robot):
     np.testing.assert_allclose(result.extra["omega_integrator"], result.omega, rtol=0, atol=1e-12)
 
 
-# ---- honest status (issue 16) ----
+# ---- honest status ----
 
 def _near_singular(robot, excess):
     """The default robot with Lf = excess m longer than the horizontal gap R + L - r cos(delta) at home
@@ -223,14 +223,14 @@ def test_a_near_singular_geometry_is_ill_conditioned(robot):
 
 
 def test_a_singular_geometry_is_refused_in_one_line(robot):
-    """1e-9 m (issue 16's example): Exudyn's Newton gives up at the first step: a one-line SolverError."""
+    """1e-9 m (the near-singular example): Exudyn's Newton gives up at the first step: a one-line SolverError."""
     singular, trajectory = _near_singular(robot, 1e-9)
     with pytest.raises(SolverError) as info:
         exudyn_delta.run(singular, trajectory, TYPICAL)
     assert "\n" not in str(info.value)
 
 
-# ---- resources (issue 14) ----
+# ---- resources ----
 
 def test_the_system_is_freed_after_a_run(robot, monkeypatch):
     """Regression: the post-step user function kept the monitor, and with it the whole Exudyn system,

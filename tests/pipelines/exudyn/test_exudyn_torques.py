@@ -1,4 +1,4 @@
-"""Pipeline ``exudyn``, actuator torques (issue 12): the typical model with the study's mass model against
+"""Pipeline ``exudyn``, actuator torques: the typical model with the study's mass model against
 the closed-form reference torques (``study.delta.dynamics.reference_torques``, an independent implementation:
 virtual power on the closed-form kinematics; Exudyn: its own rigid bodies, mass matrix, forces and
 constraint Jacobian).
@@ -17,7 +17,7 @@ from study.pipelines.exudyn import pipeline as exudyn_delta
 from study.pipelines.exudyn.model import Options, arm_motion
 from study.delta.trajectory import PathSpec
 
-# Issue 12's figure for exudyn: within 1e-6 of each chain's peak |tau| (measured 3-4e-9 with rods, the
+# The stated figure for exudyn: within 1e-6 of each chain's peak |tau| (measured 3-4e-9 with rods, the
 # forearms' and rods' tiny axial inertia, below 1e-9 without rods).
 TAU_FIGURE = 1e-6
 

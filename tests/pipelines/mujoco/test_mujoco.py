@@ -76,7 +76,7 @@ def test_native_agrees_with_loop_closure_on_short_paths(robot, plan, elevation):
                                duration=0.04)
     theta, omega = reference(robot, trajectory)
     result = run_pipeline("mujoco", robot, trajectory)
-    # The issue's acceptance thresholds: |d theta| < 1e-5 rad, |d omega| < 1e-3 of the chain's peak.
+    # The acceptance thresholds: |d theta| < 1e-5 rad, |d omega| < 1e-3 of the chain's peak.
     assert np.max(np.abs(result.theta - theta)) < 1e-5
     peak = np.max(np.abs(omega), axis=0)
     assert np.all(np.max(np.abs(result.omega - omega), axis=0) < 1e-3 * peak)
@@ -138,7 +138,7 @@ def test_a_mujoco_warning_is_a_solver_error(robot):
         md.run(robot, trajectory, {"method": "native", "rods": "true"})
 
 
-# ---- accelerating paths: the feed-forward drive and MuJoCo's qacc (issue 11) ----
+# ---- accelerating paths: the feed-forward drive and MuJoCo's qacc ----
 
 @pytest.mark.parametrize("plan, elevation, rods", [(117, 20, "true"), (270, 80, "true"), (0, -30, "false")])
 def test_native_follows_a_rest_to_rest_line_and_its_qacc_is_the_arm_acceleration(robot, plan, elevation, rods):
@@ -151,7 +151,7 @@ def test_native_follows_a_rest_to_rest_line_and_its_qacc_is_the_arm_acceleration
     # (measured 1e-8 to 3e-8 m): 1e-7 m leaves a margin.
     assert np.max(np.abs(result.platform - trajectory.position)) < 1e-7
     # The pipeline's promises (theta 1e-5 rad, omega 1e-3 of the chain's peak; measured 2e-7 rad, 3e-6),
-    # and issue 11's figure for alpha, 1e-3 of the chain's peak |alpha| (measured 8e-5).
+    # and the stated figure for alpha, 1e-3 of the chain's peak |alpha| (measured 8e-5).
     assert np.max(np.abs(result.theta - theta)) < 1e-5
     assert np.all(np.max(np.abs(result.omega - omega), axis=0) < 1e-3 * np.max(np.abs(omega), axis=0))
     assert result.alpha.shape == (trajectory.n, 3)
@@ -257,7 +257,7 @@ def test_arms_tracking_checks_its_alpha(robot):
     assert result.status == "inaccurate" and "acceleration" in result.message
 
 
-# ---- honest status (issue 16) ----
+# ---- honest status ----
 
 def _boundary_distance(robot, u, start):
     """Largest s with start + s u reachable (bisection on check_reachable, to 1e-15 m)."""
@@ -280,7 +280,7 @@ def _errors(result, theta, omega):
 
 
 def test_near_the_workspace_boundary_the_status_is_not_ok(robot, paper_path):
-    """Regression (issue 16): this path ends just inside the boundary (chain 3 at 1.6e3 rad/s in the closed
+    """Regression: this path ends just inside the boundary (chain 3 at 1.6e3 rad/s in the closed
     form); MuJoCo said ok and was 93 % off."""
     trajectory = straight_line(robot, plan=math.radians(224.24), elevation=math.radians(41.1),
                                speed=1.933969846232269, duration=0.25)
@@ -296,7 +296,7 @@ def test_near_the_workspace_boundary_the_status_is_not_ok(robot, paper_path):
 
 
 def test_a_near_singular_geometry_is_not_ok(robot):
-    """Regression (issue 16): Lf 1e-9 m longer than the horizontal gap at home puts home 3e-5 m below the
+    """Regression: Lf 1e-9 m longer than the horizontal gap at home puts home 3e-5 m below the
     base plane, the forearms horizontal, the arms at a singular pose (d2 moved inside the shorter
     forearm, as check_robot requires). Straight down is the one direction still reachable."""
     gap = robot.R + robot.L - robot.r_eff
@@ -310,7 +310,7 @@ def test_a_near_singular_geometry_is_not_ok(robot):
 
 
 def test_status_ok_keeps_its_promise_on_paths_ending_near_the_boundary(robot):
-    """Property (issue 16): straight lines from home in random directions ending 1e-7 to 1e-2 of the way
+    """Property: straight lines from home in random directions ending 1e-7 to 1e-2 of the way
     short of the boundary: whenever the errors against the closed form exceed the promise (1e-5 rad,
     1e-3 of the chain's peak rate), the status is not ok; the paper-like paths of the other tests stay ok."""
     rng = np.random.default_rng(16)
@@ -329,7 +329,7 @@ def test_status_ok_keeps_its_promise_on_paths_ending_near_the_boundary(robot):
     assert not missed
 
 
-# ---- MJCF validity (issue 16) ----
+# ---- MJCF validity ----
 
 def test_generated_mjcf_compiles_for_random_valid_geometries(robot):
     """Regression: MuJoCo refused 7 of 20 such geometries ("inertia must satisfy A + B >= C": the thin
@@ -361,7 +361,7 @@ def test_an_engine_refusal_is_a_one_line_solver_error(robot):
     assert "\n" not in str(info.value)
 
 
-# ---- drive=arms: the robot with its masses, torques from MuJoCo's own dynamics (issue 12) ----
+# ---- drive=arms: the robot with its masses, torques from MuJoCo's own dynamics ----
 
 from study.pipelines.loop_closure import run as loop_closure_run  # noqa: E402
 
@@ -380,7 +380,7 @@ def _tau_errors(result, reference):
 def test_inverse_dynamics_at_consistent_states_is_the_reference_torque(robot, spec):
     """MuJoCo's own M, bias and efc_J (mj_inverse with constraints off, reactions by least squares) against
     the closed form of study.delta.dynamics (virtual power, an independent derivation), on paths no other test
-    uses. Issue 12's figure is 1e-3 of the chain's peak; measured ~1e-11 (roundoff of the least squares;
+    uses. The stated figure is 1e-3 of the chain's peak; measured ~1e-11 (roundoff of the least squares;
     the forearms' 1e-12 kg m^2 axial inertia adds 1e-13), so 1e-9 still fails on any modelling error (a
     missing rod mass is 1e-3, a wrong arm inertia more)."""
     trajectory = spec.trajectory(robot)
@@ -434,7 +434,7 @@ def test_tracking_simulation_follows_the_line_and_its_torques(robot):
     """The forward simulation with the arms driven by torques: feed-forward from MuJoCo's inverse dynamics,
     a weak servo. On a rest-to-rest line at 1 ms the measured errors are theta 7.5e-6 rad, tau 2.3e-5 of the
     peak, platform 2.8e-6 m off the path and turned by 1.8e-6 rad (the soft connects' compliance); the
-    bounds are 2-5 times those, and issue 12's 1e-3 for tau."""
+    bounds are 2-5 times those, and the stated 1e-3 for tau."""
     trajectory = PathSpec(law="cycloidal", distance=0.2, duration=0.25, plan=45, elevation=45).trajectory(robot)
     reference = loop_closure_run(robot, trajectory, {})
     result = md.run(robot, trajectory, dict(ARMS, method="native"))
@@ -461,7 +461,7 @@ def test_forearm_axial_inertia_changes_the_torques_in_proportion(robot):
     """The mass model has no forearm inertia about the forearm's own axis; MuJoCo needs one. Its effect on
     the torques is linear in it (kinetic energy of the forearm spins that the rods impose): ten times the
     inertia gives ten times the deviation from the closed form (to 1 %: the roundoff floor, ~4e-12 of the
-    peak, is 1e-4 of the deviation at 1e-6 kg m^2), and the default keeps it far below issue 12's 1e-3."""
+    peak, is 1e-4 of the deviation at 1e-6 kg m^2), and the default keeps it far below the stated 1e-3."""
     trajectory = PathSpec(kind="cycle", law="cycloidal", plan=45, duration=0.5, dt=1e-2).trajectory(robot)
     reference = loop_closure_run(robot, trajectory, {})
     deviation = {}

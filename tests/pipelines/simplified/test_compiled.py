@@ -1,4 +1,4 @@
-"""solver=block (issue 14): the compiled block-structured solver of the simplified model, checked against a
+"""solver=block: the compiled block-structured solver of the simplified model, checked against a
 second implementation (model.py's C and C_q, dense LAPACK LU, the lu solver) and against closed forms
 (loop-closure theta, omega and alpha), with central finite differences for gamma."""
 
@@ -17,7 +17,7 @@ from study.delta.robot import E_Z
 from study.pipelines import run_pipeline
 from study.delta.trajectory import Trajectory, direction, straight_line
 
-# The issue's accuracy figures against the closed form (issues 3 and 11).
+# The stated accuracy figures against the closed form (theta, omega and alpha).
 THETA_TOL = 1e-9    # rad
 OMEGA_TOL = 1e-8    # rad/s
 ALPHA_TOL = 1e-7    # rad/s^2
@@ -168,7 +168,7 @@ def test_block_matches_lu_on_seeded_random_paths(robot, seed):
 
 @pytest.mark.parametrize("plan, elevation", [(45.0, 45.0), (117.0, 20.0), (250.0, -30.0), (330.0, 60.0)])
 def test_theta_omega_alpha_against_the_closed_form(robot, plan, elevation):
-    """Rest-to-rest cycloidal lines of 0.2 m in 0.3 s (peak |alpha| tens of rad/s^2): the issue's figures
+    """Rest-to-rest cycloidal lines of 0.2 m in 0.3 s (peak |alpha| tens of rad/s^2): the stated figures
     1e-9 rad, 1e-8 rad/s, 1e-7 rad/s^2. The closed-form alpha is itself checked against central
     differences of the closed-form omega (dt = 1e-6 s: truncation ~dt^2 |d3 omega| ~ 1e-7, roundoff
     ~eps |omega| / dt ~ 1e-9; 1e-5 rad/s^2 is the margin)."""

@@ -1,4 +1,4 @@
-"""The simplified MBS pipeline (issue 3): rotations, the analytic Jacobian, the counts of the paper's
+"""The simplified MBS pipeline: rotations, the analytic Jacobian, the counts of the paper's
 Table 1, exact arm rates against the loop closure, the 3-1-3 singularity, and every study variant."""
 
 import math
@@ -17,7 +17,7 @@ from study.pipelines import REFERENCE, resolve_variant, run_pipeline
 from study.delta.trajectory import straight_line
 from paper_values import OMEGA_0
 
-# The issue's accuracy thresholds for the default variant against the closed form.
+# The stated accuracy thresholds for the default variant against the closed form.
 THETA_TOL = 1e-9  # rad
 OMEGA_TOL = 1e-8  # rad/s
 

@@ -1,4 +1,4 @@
-"""Accelerations of the simplified model (issue 11): the analytic second variation and gamma against
+"""Accelerations of the simplified model: the analytic second variation and gamma against
 finite differences, the arms' alpha against the loop closure's closed form on rest-to-rest lines, and
 the acceleration solve sharing the velocity solve's factorization in every solver."""
 
@@ -15,7 +15,7 @@ from study.pipelines.simplified.rotations import SEQUENCES, RotationBatch, Rotat
 from study.delta.robot import E_Z
 from study.delta.trajectory import Trajectory, direction, straight_line
 
-# The issue's accuracy for the default variant against the closed form.
+# The stated accuracy for the default variant against the closed form.
 THETA_TOL, OMEGA_TOL, ALPHA_TOL = 1e-9, 1e-8, 1e-7  # rad, rad/s, rad/s^2
 ALL_MODELS = [(o, f) for o in mbs.ORIENTATIONS for f in mbs.FLARMS]
 
@@ -131,7 +131,7 @@ def test_reference_alpha_matches_finite_differences_of_loop_closure_omega(robot)
 @pytest.mark.parametrize("plan, elevation", [(117, 20), (0, -30), (250, 60), (45, 45)])
 def test_alpha_matches_the_closed_form_on_rest_to_rest_lines(robot, plan, elevation):
     """Cycloidal rest-to-rest lines of 0.2 m in 0.3 s (peak alpha 25-35 rad/s^2), sampled every 3 ms: the
-    default variant meets the issue's 1e-7 rad/s^2 (measured up to 5e-10) and its theta, omega figures
+    default variant meets the stated 1e-7 rad/s^2 (measured up to 5e-10) and its theta, omega figures
     on an accelerating path too."""
     path = cycloidal_line(robot, plan, elevation, 0.2, 0.3, 3e-3 * np.arange(101))
     theta, omega, alpha = loop_closure_alpha(robot, path.position, path.velocity, path.acceleration)

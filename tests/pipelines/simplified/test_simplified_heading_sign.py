@@ -1,6 +1,6 @@
-"""The diagnostic variant jacobian=heading-sign (issue 10, "a candidate root cause"): the sign error in
-each forearm's heading column of the point-constraint Jacobian, and the pattern it gives under the
-paper's direct approach (position=integrate)."""
+"""The diagnostic variant jacobian=heading-sign ("a candidate root cause" in docs/simplified-model-notes.md):
+the sign error in each forearm's heading column of the point-constraint Jacobian, and the pattern it gives
+under the paper's direct approach (position=integrate)."""
 
 import math
 
@@ -76,7 +76,7 @@ def test_the_typo_is_invisible_at_exact_poses(robot, paper_path):
 
 @pytest.mark.parametrize("plan, chain", [(30, 0), (150, 1), (270, 2)])
 def test_heading_sign_with_integrate_reproduces_the_paper_pattern(robot, plan, chain):
-    """Issue 10's pattern, on a path in each chain's plane (elevation 45, 0.8 m/s, first 0.12 s, 2 ms):
+    """The paper's pattern, on a path in each chain's plane (elevation 45, 0.8 m/s, first 0.12 s, 2 ms):
     the in-plane chain at the drift level of the clean direct approach (measured equal to 3 digits:
     9.3e-4 rad/s at 0.25 s for both), the other two off by more than 0.1 of their peak rate (measured
     0.59 of it at 0.25 s, 0.21 at 0.12 s); every chain exact at t = 0; the platform exact (driven)."""

@@ -1,4 +1,4 @@
-"""The simplified model's status promises its accuracy (issue 16): the first-order error estimate
+"""The simplified model's status promises its accuracy: the first-order error estimate
 against the loop closure near the workspace boundary and for a near-singular geometry, and the
 ill-conditioned status where the estimate says the stated accuracy is not met."""
 
@@ -45,7 +45,7 @@ def errors(robot, path, result):
 
 
 def test_a_path_ending_1e_8_m_inside_the_boundary_is_ill_conditioned(robot):
-    """Regression (issue 16): status was ok at 6.7e-4 relative error 1e-8 m from the boundary. Here the
+    """Regression: status was ok at 6.7e-4 relative error 1e-8 m from the boundary. Here the
     error is ~1e-2 rad/s on arm rates of ~1e4 rad/s, far above 1e-8: the status must say so, in one line."""
     path = line_ending_near_boundary(robot, 224.24, 41.1, 1e-8)
     result = run(robot, path, {})
@@ -56,7 +56,7 @@ def test_a_path_ending_1e_8_m_inside_the_boundary_is_ill_conditioned(robot):
 
 
 def test_a_near_singular_geometry_is_ill_conditioned(robot):
-    """Issue 16: a forearm 1e-9 m longer than the horizontal gap at home puts home next to the singular
+    """A forearm 1e-9 m longer than the horizontal gap at home puts home next to the singular
     pose (forearms horizontal); going down from there the rates are off by ~1e-5 relative."""
     gap = robot.R + robot.L - robot.r_eff
     Lf = gap + 1e-9
@@ -85,7 +85,7 @@ def test_the_error_estimate_predicts_the_measured_error(robot, plan, elevation):
 
 
 def test_ok_is_a_promise_on_random_paths_ending_near_the_boundary(robot):
-    """Property (issue 16): on seeded random directions with an end 1e-9 to 1e-1 m inside the boundary,
+    """Property: on seeded random directions with an end 1e-9 to 1e-1 m inside the boundary,
     whenever the status is ok the measured errors meet the stated accuracy; paths far inside are ok."""
     rng = np.random.default_rng(16)
     statuses = []

@@ -1,4 +1,4 @@
-"""Torques of the simplified model with masses (issue 12, ``study.pipelines.simplified.dynamics``): the mass matrix against
+"""Torques of the simplified model with masses (``study.pipelines.simplified.dynamics``): the mass matrix against
 the kinetic energy, the generalised forces against Lagrange's equations (finite differences), the arm
 torques against the closed-form reference on seeded paths (rods lumped and ignored), the multipliers
 against a dense solve of the whole system, and the torque status."""
@@ -19,7 +19,7 @@ from study.pipelines.simplified.rotations import matrix_from_angles
 from study.pipelines.simplified.solver import Options, solve_trajectory
 from study.delta.trajectory import PathSpec, direction, straight_line
 
-#: Issue 12's accuracy figure for rod_mass=lumped (and rod_mass=ignored against the reference without rods).
+#: The stated accuracy figure for rod_mass=lumped (and rod_mass=ignored against the reference without rods).
 TAU_REL = 1e-6
 
 
@@ -94,7 +94,7 @@ def test_generalised_forces_satisfy_lagrange(setup):
 
 
 def random_paths(robot, seed, count):
-    """Seeded cycloidal lines of issue 12 (0.2 m in 0.25 s from home, random plan and elevation) and one
+    """Seeded cycloidal lines (0.2 m in 0.25 s from home, random plan and elevation) and one
     pick-and-place cycle in a random plan direction; every 2 ms (the accuracy does not depend on dt)."""
     rng = np.random.default_rng(seed)
     specs = [PathSpec(law="cycloidal", distance=0.2, duration=0.25, dt=2e-3,
