@@ -1,29 +1,49 @@
 """``delta-study report``: the figures and ``report/report.md``, generated from what is in ``results/``.
 
-Every number in the report is computed here, in a claim (``study.report.claims``: each claim of the paper
-one function with its rule) or in a figure module from the result files (sweep metrics, the paper-path
-data, the bench run, the convergence table); nothing is typed in. This module assembles them: the claims'
-table, Table 1, the summaries and the figures' sections.
+Every number in the report is computed here, in a claim (``study.report.claims``: each claim one function
+with its rule), in a figure module from the result files (sweep metrics, the paper-path data, the bench run,
+the convergence table), or in the two sections other modules write (``forward_section``, ``design_section``);
+nothing is typed in. This module assembles them, in the order a reader needs them:
+
+1. the answer in brief (the design and forward-dynamics answers first, then a few plain bullets);
+2. the paper's claims (only what the paper says, each with its sentence), and its own combination run;
+3. beyond the paper (our questions: accelerations, torques, forward dynamics, design and control, the
+   formulation candidate);
+4. methods (the sweep, the verdict classes, the statuses), models (Table 1, the masses and where each comes
+   from), figures, provenance.
+
+Pipeline-variants are named one way everywhere: ``pipeline key=value`` (the spec's short label).
 """
 
 from __future__ import annotations
 
 import json
+import tomllib
 from pathlib import Path
 
 import pandas as pd
 
+from study.delta.library import resolve
 from study.experiments.cases import N_CHAINS, PipelineChoice
-from study.experiments.design import STATED_MODEL, TABLE1_CHOICES
+from study.experiments.design import STATED_MODEL, TABLE1_CHOICES, TYPICAL, TYPICAL_RAW
 from study.io import VARIANT_PREFIX, atomic_path, read_metrics
 from study.paths import REPORT, RESULTS, ReportDir, ResultsDir
 from study.pipelines import get_spec, study_packages
 from study.provenance import provenance
-from study.report.claims import (DEVIATES_REL, HEADING_HYPOTHESIS, StudyData, accuracy_of, chain_plane_test,
-                                 claim_accelerations, claim_candidate, claim_figure5, claim_torques, claims,
-                                 paths_of)
+from study.report import design_section, forward_section
+from study.report.claims import (CANDIDATE, DEVIATES_REL, PAPER_LITERAL, VERDICTS, Claim, StudyData,
+                                 accuracy_of, claim_arm_rates_wrong, claim_candidate, claim_cost,
+                                 claim_paper_combination, common_motions, full_label, label_of,
+                                 our_claims, paper_claims, paper_combinations, paths_of)
 from study.report.figures import make_all
 from study.report.figures.common import fmt as _fmt
+
+#: The robots whose masses the report lists (the study's robot and the one with published masses, drawn
+#: beside it in Figure 9), as names of models/.
+MASS_ROBOTS = ("d3s800", "rl5_1450")
+#: The torque models whose error the answer states as a range over the payloads (approximations).
+APPROXIMATIONS = ("simplified:rod_mass=ignored", "lumped-mass", "lumped-mass:split=two-thirds")
+
 
 def _values(column: pd.Series) -> str:
     """The distinct values of a column, as text ('0.8' or '0, 20, 45')."""
@@ -67,12 +87,12 @@ def _table1(described: dict) -> str:
         note = ""
         if PipelineChoice.parse(choice).resolved().get("orientation") == "euler313":
             note = "the extra dof is the platform's 3-1-3 coordinate singularity, not a freedom of the mechanism"
-        rows.append({"model": choice, "bodies": info.get("bodies"), "coordinates": info.get("coordinates"),
+        rows.append({"model": label_of(choice), "bodies": info.get("bodies"), "coordinates": info.get("coordinates"),
                      "joints": ", ".join(f"{k} {v}" for k, v in joints.items()),
                      "constraint rows": n_rows,
                      "by category": ", ".join(f"{k} {v}" for k, v in constraints.items()),
                      "mobility": mobility, "redundant": redundant, "note": note})
-        if choice == "exudyn":  # the same mechanism counted in the paper's convention, beside Exudyn's own
+        if choice == TYPICAL:  # the same mechanism counted in the paper's convention, beside Exudyn's own
             bodies = info["bodies"]
             counted = 6 + sum(ROWS_PER_JOINT[k] * v for k, v in joints.items())
             rank = 6 * bodies - mobility
@@ -144,6 +164,163 @@ def verify_inputs(results: Path) -> None:
                          f"{', '.join(sorted(set(metrics.pipeline)))}); sweep the study with 'make report'")
 
 
+
+
+def _claims_table(found: list[Claim], quotes: bool) -> str:
+    """The claims as one table: claim, the paper's sentence (the paper's claims only), our measurement, the
+    verdict with the rule's reason."""
+    rows = []
+    for c in found:
+        row = {"claim": c.claim}
+        if quotes:
+            row["the paper says"] = f"\u201c{c.quote}\u201d"
+        row.update({"our measurement": c.measurement, "verdict": c.verdict_text})
+        rows.append(row)
+    return _table(pd.DataFrame(rows))
+
+
+def _combinations_lines(d: StudyData) -> list[str]:
+    """The 3-1-3 choices run on the paper's path, the paper's literal one marked: what happens to each, and
+    the sentence that says which one the verdicts of LU mean."""
+    combos = paper_combinations(d)
+    if not combos:
+        return []
+    rows = []
+    for c in combos:
+        span = c["span"]
+        rows.append({"variant": f"`{c['label']}`" + (" (the paper's)" if c["literal"] else ""),
+                     "solver": c["solver"], "positions": "integrated (direct approach)" if c["position"] == "integrate"
+                     else "Newton", "status": c["status"],
+                     "finite samples": f"{span['finite']} of {span['n']}" if span else "none",
+                     "non-finite from t (s)": (f"{span['first_non_finite']:.3f}" if span and
+                                               span["first_non_finite"] is not None else "never" if span else "n/a"),
+                     "max abs domega, finite samples (rad/s)": _fmt(c["max_abs_domega"])})
+    lines = ["### The paper's own combination", "",
+             "The paper solves its 3-1-3 platform angles with MATLAB's linsolve and integrates the velocities "
+             "(its direct approach). We ran that combination on the paper's path beside the same angles with "
+             "Newton's position correction and with least squares:", "", _table(pd.DataFrame(rows)), ""]
+    literal = next((c for c in combos if c["literal"]), None)
+    newton = next((c for c in combos if c["solver"] == "linsolve" and c["position"] != "integrate"), None)
+    if literal and literal["span"] and newton and newton["span"]:
+        def fate(c):
+            s = c["span"]
+            return (f"non-finite from t = {s['first_non_finite']:.3f} s ({s['n'] - s['finite']} of {s['n']} samples)"
+                    if s["first_non_finite"] is not None else f"finite throughout (max abs domega "
+                    f"{_fmt(c['max_abs_domega'])} rad/s)")
+        lines += [f"Which combination fails: with linsolve, `{newton['label']}` (Newton) is {fate(newton)}, while "
+                  f"the paper's `{literal['label']}` is {fate(literal)}. The same unguarded LU is fatal or harmless "
+                  "depending on the position approach and on where rounding puts the first exact zero pivot, so "
+                  "the number is machine-dependent (this path is not swept).", ""]
+    return lines
+
+
+def _masses(robots=MASS_ROBOTS) -> list[str]:
+    """The mass model of each robot as the robot files state it: value, unit and the file's note on where it
+    comes from (``models/*.toml``, section ``[inertia]``)."""
+    docs = {}
+    for name in robots:
+        try:
+            doc = tomllib.loads(resolve(name).read_text())
+        except Exception:  # a robot missing from models/: no column for it
+            continue
+        if "inertia" in doc:
+            docs[doc["robot"]["name"]] = doc["inertia"]
+    if not docs:
+        return []
+    keys = list(dict.fromkeys(k for inertia in docs.values() for k, v in inertia.items() if isinstance(v, dict)))
+    rows = []
+    for key in keys:
+        row = {"quantity": key}
+        for robot, inertia in docs.items():
+            entry = inertia.get(key)
+            row[robot] = f"{entry['value']:g} {entry['unit']}" if isinstance(entry, dict) else ""
+            row[f"{robot}: where it comes from"] = entry.get("note", "") if isinstance(entry, dict) else ""
+        rows.append(row)
+    lines = ["### Masses", ""]
+    for robot, inertia in docs.items():
+        notes = [v.get("note", "") for v in inertia.values() if isinstance(v, dict)]
+        assumed = all("assumed" in note for note in notes)
+        lines.append(f"- {robot}: " + ("every value is assumed by the study (each note in its robot file says so); "
+                                      "the torque numbers of this report hold for these masses" if assumed
+                                      else f"{inertia.get('source', 'no source stated')}") + ".")
+    return lines + ["", _table(pd.DataFrame(rows)), ""]
+
+
+def torque_ranges(d: StudyData, choices=APPROXIMATIONS) -> dict[str, dict[float, float]]:
+    """Per approximation (label): its worst torque error (share of the chain's peak) per payload, on the
+    motions every torque model ran."""
+    from study.experiments.design import TORQUE_CHOICES
+    labels = {label_of(c) for c in TORQUE_CHOICES if not c.startswith("loop-closure")}
+    m = d.metrics
+    rows = m[m.label.isin(labels) & m.rel_max_tau_error.notna() & (m.status != "failed")]
+    if rows.empty:
+        return {}
+    rows = common_motions(rows)
+    out = {}
+    for choice in choices:
+        group = rows[rows.label == label_of(choice)]
+        if len(group):
+            out[label_of(choice)] = {float(p): float(g.rel_max_tau_error.max()) for p, g in group.groupby("payload")}
+    return out
+
+
+def _percent_range(by_payload: dict[float, float]) -> str:
+    parts = [f"{100 * v:.3g} % at {p:g} kg" for p, v in sorted(by_payload.items())]
+    return " and ".join(parts)
+
+
+def _answer(d: StudyData, results: Path) -> list[str]:
+    """The answer in brief: at most six plain bullets, every number from the claims' data."""
+    lines = []
+    for claim in claim_arm_rates_wrong(d):
+        lines.append(f"- **The simplified model, as we read it, does not deviate.** Run as "
+                     f"`{full_label(STATED_MODEL)}` (our choices, not the paper's), it matches the loop closure to "
+                     f"{_fmt(d.rows(STATED_MODEL).max_abs_omega_error.max())} rad/s over {paths_of(d.rows(STATED_MODEL))} "
+                     "lines, and must: once the platform is driven, each arm angle is fixed by |b_i - c_i| = Lf.")
+    literal = next((c for c in paper_combinations(d) if c["literal"]), None)
+    if literal and literal["span"] and literal["span"]["first_non_finite"] is not None:
+        s = literal["span"]
+        lines.append(f"- **The paper's own combination does not run.** `{literal['label']}` (its 3-1-3 angles, linsolve, "
+                     f"velocities integrated) turns non-finite at t = {s['first_non_finite']:.3f} s on the paper's path "
+                     f"({s['n'] - s['finite']} of {s['n']} samples): its 3-1-3 angles are singular at the platform's pose.")
+    for claim in claim_candidate(d):
+        if claim.verdict == "candidate":
+            at = d.rows(CANDIDATE)
+            at = at[(at.plan == 45.0) & (at.elevation == 45.0)].sort_values("chain")
+            lines.append(f"- **A candidate for the paper's curves**, not proven: a flipped sign in the Jacobian's "
+                         f"forearm-heading column under the direct approach (`{label_of(CANDIDATE)}`) keeps the in-plane "
+                         f"chain right and puts the others off; on the paper's path chains 1 / 2 / 3 are off by "
+                         + " / ".join(f"{100 * v:.2g} %" for v in at.rel_max_omega_error) + " of their peak rate.")
+    ranges = torque_ranges(d)
+    exact = [c for c in our_claims(d, "torques") if c.verdict in ("confirmed", "at consistent states")
+             and "reproduces the reference torques." in c.claim]
+    if ranges:
+        lines.append("- **Torques.** " + (", ".join(f"`{c.claim.split('`')[1]}`" for c in exact) + " reproduce the "
+                     "reference torques; " if exact else "")
+                     + "; ".join(f"`{label}` errs by up to {_percent_range(r)}" for label, r in ranges.items())
+                     + " (share of the chain's peak torque). The D3S-800's masses are assumed by the study (Models); "
+                     "the design section carries these errors over a mass sweep.")
+    raw = [c for c in our_claims(d, "torques") if c.claim.startswith(f"`{label_of(TYPICAL_RAW)}`")]
+    consistent = [c for c in our_claims(d, "torques") + our_claims(d, "accelerations") if c.verdict == "at consistent states"]
+    copied = sorted({c.claim.split("`")[1] for c in our_claims(d, "accelerations") if c.verdict == "not a test"})
+    if consistent or copied:
+        text = "- **What the exact rows test.** "
+        if consistent:
+            text += ("Exudyn's exact torques and accelerations are its model evaluated at consistent states, not its "
+                     "integrator" + (f": the integrator's own torques are off by {raw[0].measurement.split(': ')[-1]}"
+                                     if raw else "") + ". ")
+        if copied:
+            text += ", ".join(f"`{c}`" for c in copied) + " take their arm kinematics from the reference: not a test."
+        lines.append(text.rstrip())
+    for claim in claim_cost(d):
+        lines.append(f"- **Cost.** {claim.claim} {claim.verdict_text[0].upper() + claim.verdict_text[1:]}.")
+    return lines[:6]
+
+
+def _verdict_table() -> str:
+    return _table(pd.DataFrame([{"verdict": v, "means": m} for v, m in VERDICTS.items()]))
+
+
 def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     results, out = Path(results), ReportDir(Path(report_dir))
     verify_inputs(results)
@@ -151,53 +328,80 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     data = StudyData.load(results)
     metrics = data.metrics
     figures = make_all(results, out.figures)
-    found = claims(data)
     lines_metrics = metrics[(metrics.path_kind == "line") & (metrics.law == "constant")]
     lines = ["# Can the simplified MBS model of the D3S-800 Delta robot be trusted?", "",
              "_Generated by `make report` from the data in `results/`; do not edit by hand._", "",
-             "## The answer in brief", "", *_answer(data), "",
-             "## The question", "",
-             "The paper builds a simplified, kinematically driven multibody model of the D3S-800 Delta robot "
-             "(11 bodies, 66 absolute coordinates with Euler angles, 63 constraints plus 3 driving "
-             "constraints, FLARM constraints in place of the connecting rods) and reports that it drives the "
-             "platform correctly but gets the arm angular velocities wrong, except on the chain whose plane "
-             "the path follows. We rebuild the comparison with independent tools and ask which formulation "
-             "choice produces that deviation.", "",
-             "## The models (Table 1, counted by the code)", "",
-             _table1(data.described), "",
-             "Counts for our models come from each pipeline's `describe` (the Jacobian's rank for the simplified "
-             "model, Exudyn's `ComputeSystemDegreeOfFreedom` for the typical model, MuJoCo's own model sizes). "
-             "Mobility is counted one way for every model: the degrees of freedom the constraints leave without "
-             "the driving rows (3 for the Delta); redundant rows are constraint rows minus their rank. MuJoCo's "
-             "rows are its 12 connect constraints of 3 rows each; its rods are a hinge plus a connect.",
-             "", "## Methods", "",
-             f"Sweep: {data.manifest['n_cases']} cases (pipeline x variant x path); "
-             f"{data.manifest['options'].get('preset') or 'custom'} preset. The paper's kind of path is a straight "
-             f"line from home at {_values(lines_metrics.speed)} m/s for {_values(lines_metrics.duration)} s sampled "
-             f"every {_values(1e3 * lines_metrics.dt)} ms, in {lines_metrics.plan.nunique()} plan angles and "
-             f"elevations {_values(lines_metrics.elevation)} deg; the deviation of each chain is measured "
-             "against the closed-form loop closure: max |dtheta| (rad), max |domega| (rad/s), and |domega| "
-             "relative to the chain's peak rate on that path. A pipeline's status `ok` promises its stated "
-             "accuracy (`delta-study pipelines`); anything less is a non-ok status with a message.", "",
-             *_status_counts(metrics), "",
-             _table(_summary(lines_metrics)), ""]
-    failed = metrics[metrics.status == "failed"].groupby("label").size() // N_CHAINS
-    if len(failed):
-        lines += ["Failed or refused cases (recorded, not plotted): " +
-                  ", ".join(f"{label}: {n}" for label, n in failed.items()), ""]
-    refused = data.status[data.status.status == "failed"]
-    if len(refused):
-        lines += ["On the paper's path these choices were refused: " +
-                  "; ".join(f"`{r.choice}`: {r.message}" for r in refused.itertuples()), ""]
-    lines += ["## Figures", ""]
-    lines += _figure_sections(figures)
-    lines += ["## The paper's claims", "", _table(pd.DataFrame([c.__dict__ for c in found])), ""]
-    lines += ["## Which formulation choice produces the deviation", ""] + _formulation_verdicts(data) + [""]
+             "## The answer in brief", ""]
+    top = [*design_section.answer(results), *forward_section.answer(results)]
+    lines += [*top, ""] if top else []
+    lines += [*_answer(data, results), ""]
+    lines += ["## The paper's claims", "",
+              "Only what the paper says, each with the sentence it says it in, beside our measurement. The paper "
+              "gives no masses: it makes no claim about accelerations, torques, actuators or control (those are ours, "
+              "in Beyond the paper). The verdicts are defined under Methods.", "",
+              _claims_table(paper_claims(data), quotes=True), ""]
+    lines += _combinations_lines(data)
+    lines += ["## Beyond the paper", "",
+              "Our own questions, which the paper does not ask: can the models give arm accelerations and actuator "
+              "torques, can they be run forward, can they size a motor and drive a controller, and what could "
+              "produce the paper's curves.", ""]
+    for heading, topic, intro in (
+            ("### Accelerations", "accelerations", "Rest-to-rest motions (cycloidal lines and the pick-and-place "
+             "cycle, no payload), each model against the closed form."),
+            ("### Torques", "torques", "Each torque model against the reference (virtual power on the closed form), "
+             "on the same motions for every model, with and without a payload.")):
+        found = our_claims(data, topic)
+        if found:
+            lines += [heading, "", intro, "", _claims_table(found, quotes=False), ""]
+    ranges = torque_ranges(data)
+    if ranges:
+        lines += ["The torque errors depend on the masses: " + "; ".join(
+            f"`{label}` {_percent_range(r)}" for label, r in ranges.items()) + ". The D3S-800's masses are assumed "
+            "(Models), so these numbers hold for the assumed masses; the design section gives them over a mass sweep.", ""]
+    lines += forward_section.section(results, figures)
+    lines += design_section.section(results, figures)
+    found = our_claims(data, "formulation")
+    lines += ["### The formulation candidate", ""]
+    if found:
+        lines += [_claims_table(found, quotes=False), ""]
+    lines += ["Every simplified variant on the paper's kind of path (constant-speed lines):", "",
+              *_formulation_verdicts(data), ""]
     if len(data.comparison):
         worst = data.comparison.groupby(["label", "chain"]).max_abs_omega_difference.max().reset_index()
         worst["max_abs_omega_difference"] = worst.max_abs_omega_difference.map(_fmt)
-        lines += ["### The paper's own comparison: simplified against the typical model (Exudyn)", "",
-                  _table(worst), ""]
+        lines += ["Simplified against the typical model (Exudyn), the paper's own comparison, max |domega| (rad/s) "
+                  "per chain:", "", _table(worst.rename(columns={"max_abs_omega_difference": "max abs domega (rad/s)"})), ""]
+    lines += ["## Methods", "",
+              f"Sweep: {data.manifest['n_cases']} cases (pipeline x variant x path); "
+              f"{data.manifest['options'].get('preset') or 'custom'} preset. The paper's kind of path is a straight "
+              f"line from home at {_values(lines_metrics.speed)} m/s for {_values(lines_metrics.duration)} s sampled "
+              f"every {_values(1e3 * lines_metrics.dt)} ms, in {lines_metrics.plan.nunique()} plan angles and "
+              f"elevations {_values(lines_metrics.elevation)} deg. Each chain is measured against the closed-form "
+              "loop closure: max |dtheta| (rad), max |domega| (rad/s), and max |domega| relative to the chain's "
+              "peak rate on that path (dimensionless). A pipeline's status `ok` promises its stated accuracy "
+              "(`delta-study pipelines`); anything less is a non-ok status with a message.", "",
+              "Every verdict is one of these, decided by a rule in code next to its claim (`study/report/claims.py`):",
+              "", _verdict_table(), "",
+              f"A chain deviates when its max |domega| exceeds {DEVIATES_REL:g} of its peak rate on that path.", "",
+              *_status_counts(metrics), "",
+              _table(_summary(lines_metrics)), ""]
+    failed = metrics[metrics.status == "failed"].groupby("label").size() // N_CHAINS
+    if len(failed):
+        lines += ["Failed or refused cases (recorded, not plotted): " +
+                  ", ".join(f"`{label}`: {n}" for label, n in failed.items()), ""]
+    refused = data.status[data.status.status == "failed"]
+    if len(refused):
+        lines += ["On the paper's path these choices were refused: " +
+                  "; ".join(f"`{label_of(r.choice)}`: {r.message}" for r in refused.itertuples()), ""]
+    lines += ["## Models", "", "### The models (Table 1, counted by the code)", "", _table1(data.described), "",
+              "Counts for our models come from each pipeline's `describe` (the Jacobian's rank for the simplified "
+              "model, Exudyn's `ComputeSystemDegreeOfFreedom` for the typical model, MuJoCo's own model sizes). "
+              "Mobility is counted one way for every model: the degrees of freedom the constraints leave without "
+              "the driving rows (3 for the Delta); redundant rows are constraint rows minus their rank. MuJoCo's "
+              "rows are its 12 connect constraints of 3 rows each; its rods are a hinge plus a connect.", ""]
+    lines += _masses()
+    lines += ["## Figures", ""]
+    lines += _figure_sections(figures)
     lines += ["## Provenance", "", "```json", json.dumps(provenance(study_packages()), indent=2),
               "```", "", f"Sweep manifest: `results/sweep/manifest.json` (code fingerprints "
               f"{data.manifest.get('code_fingerprints')}, date {data.manifest['provenance']['date']})."]
@@ -235,39 +439,6 @@ def write_reproducibility(metrics: pd.DataFrame, report: Path) -> Path:
     return target
 
 
-def _answer(d: StudyData) -> list[str]:
-    """The study's conclusion in a few sentences, every number from the metrics."""
-    lines = []
-    stated = d.rows(STATED_MODEL)
-    if len(stated):
-        lines.append(f"- The simplified model as we read the paper (11 bodies, FLARM holding each forearm's spin) is "
-                     f"exact: max |domega| {_fmt(stated.max_abs_omega_error.max())} rad/s against the loop "
-                     f"closure over {paths_of(stated)} paths. Any FLARM row that involves the forearm's idle spin is "
-                     "absorbed by that spin, so removing the connecting rods is not what breaks it.")
-    hypothesis = d.rows(HEADING_HYPOTHESIS)
-    if len(hypothesis):
-        own, _ = chain_plane_test(hypothesis, d.chain_angles)
-        pattern = ("and the chain whose plane the path follows stays close, as the paper says" if own < DEVIATES_REL
-                   else f"but on every chain: on a path along a chain's plane that chain is still off by up to "
-                        f"{_fmt(own)} of its peak rate, so the paper's in-plane pattern is not reproduced this way")
-        lines.append(f"- Holding each forearm's heading instead of its spin (`flarm=azimuth`) leaves the spins free "
-                     f"and makes the system inconsistent; solved by least squares it gives arm-rate errors of the "
-                     f"paper's size (median {_fmt(hypothesis.rel_max_omega_error.median())} of the peak rate), "
-                     f"{pattern}.")
-    for claim in claim_candidate(d):
-        lines.append(f"- Candidate mechanism for the paper's curves ({claim.verdict.split(':')[0]}): a flipped sign in "
-                     "each forearm's heading column of the Jacobian, used with the paper's direct approach (velocities "
-                     f"integrated, no Newton). {claim.measurement}.")
-    for claim in claim_accelerations(d) + claim_torques(d):
-        lines.append(f"- {claim.claim} {claim.verdict[0].upper() + claim.verdict[1:]}.")
-    for claim in claim_figure5(d):
-        if claim.verdict.startswith("consistent"):
-            lines.append("- The paper's Figure 5 is consistent with the singularity of its 3-1-3 platform angles "
-                         "solved by an unguarded LU: amplified rounding that cancels between the first and third "
-                         "angle and leaves the arm rates exact (only that relation can be compared).")
-    return lines
-
-
 def _formulation_verdicts(d: StudyData) -> list[str]:
     """One line per simplified variant: how far its arm rates are from the loop closure, in words and
     numbers, by the same thresholds as the claims."""
@@ -297,6 +468,17 @@ def _formulation_verdicts(d: StudyData) -> list[str]:
     return lines
 
 
+def _figure_table(rows) -> list[str]:
+    """A figure's own table of numbers (its module's ``table``: a DataFrame or a list of dicts), if any."""
+    if rows is None:
+        return []
+    frame = rows if isinstance(rows, pd.DataFrame) else pd.DataFrame(list(rows))
+    if frame.empty:
+        return []
+    frame = frame.map(lambda v: _fmt(v) if isinstance(v, float) else v)
+    return [_table(frame), ""]
+
+
 def _figure_sections(figures: dict) -> list[str]:
     lines = []
     for name, info in figures.items():
@@ -304,5 +486,5 @@ def _figure_sections(figures: dict) -> list[str]:
             lines += [f"- `{name}`: not drawn, its input is missing ({info['missing']}).", ""]
             continue
         png = Path(info["paths"][0]).name
-        lines += [f"![{name}](figures/{png})", "", info["caption"], ""]
+        lines += [f"![{name}](figures/{png})", "", info["caption"], "", *_figure_table(info.get("table"))]
     return lines
