@@ -2,7 +2,10 @@
 numbers in the report are the ones in the result files."""
 
 import json
+import re
 import shutil
+
+import numpy as np
 
 import pandas as pd
 import pytest
@@ -15,6 +18,7 @@ from study.report.figures.common import fmt as _fmt
 from study.report.writer import write_report
 from study.experiments.cases import PipelineChoice, build_cases, line_paths
 from study.experiments.sweep import sweep
+from study.report.claims import PAPER_LITERAL, QUOTES, normalise
 
 #: The pick-and-place cycle of the paper step through a few cheap choices (the full set takes ~15 s).
 SMALL_CYCLE = ("loop-closure", "simplified", "lumped-mass")
@@ -28,7 +32,8 @@ def small_results(robot, tmp_path_factory):
     sweep(build_cases(choices, line_paths([30.0, 45.0], [45.0], duration=0.03)), robot, results / "sweep",
           progress=False)
     write_paper_data(robot, results / "paper",
-                     choices=("loop-closure", "simplified", "simplified:orientation=euler313,solver=lstsq"),
+                     choices=("loop-closure", "simplified", "simplified:orientation=euler313,solver=lstsq",
+                              PAPER_LITERAL),
                      cycle_choices=SMALL_CYCLE)
     return results
 
@@ -37,8 +42,10 @@ def test_report_from_small_results(small_results, tmp_path):
     results = small_results
     path = write_report(results, tmp_path / "report")
     text = path.read_text()
-    for section in ("## The models", "## Methods", "## The paper's claims", "## Provenance"):
-        assert section in text
+    # the sections in the order a reader needs them
+    order = ["## The answer in brief", "## The paper's claims", "## Beyond the paper", "## Methods", "## Models",
+             "## Figures", "## Provenance"]
+    assert [text.index(s) for s in order] == sorted(text.index(s) for s in order)
     for figure in ("fig1_robot", "fig2_arm_rates", "fig3_platform_rates", "fig4_sparsity", "fig5_deviation"):
         assert (tmp_path / "report" / "figures" / f"{figure}.png").exists()
         assert (tmp_path / "report" / "figures" / f"{figure}.svg").exists()
@@ -47,7 +54,7 @@ def test_report_from_small_results(small_results, tmp_path):
     # the claim about the stated model quotes the sweep's own number
     metrics = pd.read_csv(results / "sweep" / "metrics.csv")
     worst = metrics[metrics.label == "simplified"].max_abs_omega_error.max()
-    assert f"max abs domega {_fmt(worst)} rad/s over 2 paths" in text
+    assert f"max abs domega {_fmt(worst)} rad/s over 2 lines" in text
     # every caption is the figure module's own, from the numbers it drew
     from study.report.figures import fig5_deviation
     assert fig5_deviation.caption({"summary": {}}).startswith("**Figure 5.**")
@@ -98,3 +105,55 @@ def test_report_on_a_sweep_without_the_stated_model_says_what_is_missing(robot, 
     assert code == 2 and err.count("\n") == 1, err
     assert "lacks what the report reads" in err and "'simplified'" in err and "v_orientation" in err, err
     assert not (tmp_path / "report").exists()
+
+
+def _section(text: str, heading: str) -> str:
+    start = text.index(heading + "\n")
+    end = text.find("\n## ", start + len(heading))
+    return text[start:end if end > 0 else len(text)]
+
+
+def _table_rows(section: str) -> list[list[str]]:
+    """The body rows of every pipe table in ``section``, split into cells (an escaped '|' stays inside)."""
+    rows, inside = [], False
+    for line in section.splitlines():
+        if re.fullmatch(r"\|(---\|)+", line):
+            inside = True
+        elif inside and line.startswith("| "):
+            rows.append([c.strip() for c in re.split(r"(?<!\\)\|", line)[1:-1]])
+        else:
+            inside = False
+    return rows
+
+
+def test_report_structure_quotes_and_the_papers_own_combination(small_results, tmp_path):
+    text = write_report(small_results, tmp_path / "report").read_text()
+    # the answer: at most six bullets, the first one carrying a number
+    brief = _section(text, "## The answer in brief")
+    bullets = [line for line in brief.splitlines() if line.startswith("- ")]
+    assert 1 <= len(bullets) <= 6 and re.search(r"\d\.\d\de[-+]\d\d", bullets[0])
+    # every row of the paper's claims quotes the paper: the quote cell is one of QUOTES, present in the paper
+    claims = _section(text, "## The paper's claims")
+    header = next(line for line in claims.splitlines() if line.startswith("| claim |"))
+    assert header == "| claim | the paper says | our measurement | verdict |"
+    rows = [r for r in _table_rows(claims) if len(r) == 4]
+    assert rows
+    quotes = {normalise(q) for q in QUOTES.values()}
+    for row in rows:
+        assert row[1][0] == "\u201c" and row[1][-1] == "\u201d", row
+        assert normalise(row[1][1:-1]) in quotes, row
+    # beyond the paper: ours, no row whose claim has the paper as its subject, no quotation column
+    beyond = _section(text, "## Beyond the paper")
+    assert "the paper says" not in beyond
+    assert all(not re.match(r"(?i)\W*the paper\b", r[0]) for r in _table_rows(beyond))
+    # the paper's literal combination: where it turns non-finite, from its own samples
+    samples = pd.read_csv(small_results / "paper" / "samples.csv", keep_default_na=False, na_values=[""])
+    literal = PipelineChoice.parse(PAPER_LITERAL)
+    own = samples[(samples.label == literal.label)]
+    finite = own.groupby("t").apply(lambda g: bool(np.isfinite(g[["theta", "omega"]].to_numpy(float)).all()))
+    assert (~finite).any()  # the 3-1-3 singularity under linsolve with integrated positions: it does fail
+    first = finite[~finite].index.min()
+    assert f"`{literal.label}` (the paper's)" in claims
+    assert f"| {int(finite.sum())} of {len(finite)} | {first:.3f} |" in claims
+    # masses: which are assumed, and where the others come from
+    assert "- D3S-800: every value is assumed by the study" in text and "RL5-1450: CIIRC data set" in text
