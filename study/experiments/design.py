@@ -135,8 +135,11 @@ PRESETS = {
 #: are not reproducible across machines. And the candidate root cause under Newton (the paper's direct
 #: approach replaced by Newton): its prediction is that Newton diverges (refused under LU), recorded in
 #: status.csv.
+#: The paper's literal combination: its 3-1-3 platform angles solved by linsolve with the velocities
+#: integrated (its direct approach, no position correction); on the paper's path only, for the same reason.
+PAPER_LITERAL = "simplified:orientation=euler313,position=integrate,solver=linsolve"
 PAPER_PATH_CHOICES = (*STUDY_CHOICES, "simplified:orientation=euler313,solver=linsolve",
-                      "simplified:jacobian=heading-sign,solver=lu")
+                      "simplified:jacobian=heading-sign,solver=lu", PAPER_LITERAL)
 #: The platform parameterizations whose Jacobian pattern Figure 4 draws: name -> simplified variant.
 SPARSITY_VARIANTS = {"hybrid": {}, "euler313": {"orientation": "euler313", "solver": "lu"}}
 #: The pick-and-place cycle the report draws through every pipeline (Figure 9 and the torque figure).

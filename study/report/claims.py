@@ -28,7 +28,8 @@ import pandas as pd
 
 from study.experiments.cases import N_CHAINS, PipelineChoice, row_variant, variant_column
 from study.experiments.design import (CANDIDATE, CANDIDATE_NEWTON, COST_TOPOLOGIES, DIRECT_APPROACH,
-                                      HEADING_HYPOTHESIS, STATED_MODEL, TORQUE_CHOICES, TYPICAL, TYPICAL_RAW)
+                                      HEADING_HYPOTHESIS, PAPER_LITERAL, STATED_MODEL, TORQUE_CHOICES, TYPICAL,
+                                      TYPICAL_RAW)
 from study.io import read_metrics
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE, get_spec
@@ -72,9 +73,6 @@ EXACT_REL_TAU = 1e-6
 MIDDLE_ANGLE_ZERO = 1e-12
 #: The paper's path (plan, elevation; deg).
 PAPER_PATH = (45.0, 45.0)
-#: The paper's literal combination: its 3-1-3 platform angles, MATLAB's linsolve, velocities integrated
-#: without position correction (its direct approach).
-PAPER_LITERAL = "simplified:orientation=euler313,position=integrate,solver=linsolve"
 
 # --- what a comparison tests -----------------------------------------------------------------------------
 #: The quantities a variant takes from the reference instead of computing them, for specs that do not
