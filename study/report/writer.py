@@ -292,11 +292,14 @@ def _answer(d: StudyData, results: Path) -> list[str]:
                          f"chain right and puts the others off; on the paper's path chains 1 / 2 / 3 are off by "
                          + " / ".join(f"{100 * v:.2g} %" for v in at.rel_max_omega_error) + " of their peak rate.")
     ranges = torque_ranges(d)
-    exact = [c for c in our_claims(d, "torques") if c.verdict in ("confirmed", "at consistent states")
-             and "reproduces the reference torques." in c.claim]
+    torque_claims = our_claims(d, "torques")
+    named = lambda claims: ", ".join(f"`{c.claim.split('`')[1]}`" for c in claims)  # noqa: E731
+    exact = [c for c in torque_claims if c.verdict == "confirmed"]
+    consistent = [c for c in torque_claims if c.verdict == "at consistent states"]
     if ranges:
-        lines.append("- **Torques.** " + (", ".join(f"`{c.claim.split('`')[1]}`" for c in exact) + " reproduce the "
-                     "reference torques; " if exact else "")
+        lines.append("- **Torques.** " + (f"{named(exact)} reproduce the reference torques"
+                                          + (f" ({named(consistent)} too, at consistent states)" if consistent else "")
+                                          + "; " if exact else "")
                      + "; ".join(f"`{label}` errs by up to {_percent_range(r)}" for label, r in ranges.items())
                      + " (share of the chain's peak torque). The D3S-800's masses are assumed by the study (Models); "
                      "the design section carries these errors over a mass sweep.")
