@@ -115,7 +115,7 @@ def test_torques_on_common_motions_at_consistent_states_and_approximations():
     assert found["exudyn"].verdict == C.AT_CONSISTENT
     assert found["lumped-mass"].verdict == C.REFUTED and "24 %" in found["lumped-mass"].verdict_text
     assert found["simplified"].verdict == C.CONFIRMED  # the plan-90 motion is not common: not pooled
-    assert "1 cycloidal lines per payload" in found["simplified"].measurement
+    assert "1 cycloidal line per payload" in found["simplified"].measurement
 
 
 def test_the_integrators_own_torques_are_measured_from_the_cycle():

@@ -30,7 +30,7 @@ from study.experiments.cases import N_CHAINS, PipelineChoice, row_variant, varia
 from study.experiments.design import (CANDIDATE, CANDIDATE_NEWTON, COST_TOPOLOGIES, DIRECT_APPROACH,
                                       HEADING_HYPOTHESIS, PAPER_LITERAL, STATED_MODEL, TORQUE_CHOICES, TYPICAL,
                                       TYPICAL_RAW)
-from study.io import read_metrics
+from study.io import VARIANT_PREFIX, read_metrics
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE, get_spec
 from study.pipelines.result import variant_label
@@ -195,7 +195,15 @@ class StudyData:
         r = ResultsDir(results)
 
         def table(path):
-            return pd.read_csv(path, keep_default_na=False, na_values=[""]) if path.exists() else None
+            """A paper-step table, its variant columns as text ('true' stays 'true', not a boolean)."""
+            if not path.exists():
+                return None
+            head = pd.read_csv(path, nrows=0).columns
+            text = {c: str for c in head if c.startswith(VARIANT_PREFIX) or c in ("label", "pipeline", "variant")}
+            frame = pd.read_csv(path, keep_default_na=False, na_values=[""], dtype=text)
+            for c in text:
+                frame[c] = frame[c].fillna("")
+            return frame
 
         return cls(metrics=read_metrics(r.sweep.metrics),
                    bench=json.loads(r.bench.read_text()) if r.bench.exists() else None,
@@ -203,7 +211,7 @@ class StudyData:
                    manifest=json.loads(r.sweep.manifest.read_text()),
                    comparison=pd.read_csv(r.sweep.paper_comparison, keep_default_na=False, na_values=[""]),
                    status=pd.read_csv(r.paper.status, keep_default_na=False),
-                   extras=pd.read_csv(r.paper.extras, keep_default_na=False, na_values=[""]),
+                   extras=table(r.paper.extras),
                    convergence=table(r.convergence.table),
                    chain_angles=chain_angles_deg(r.sweep.manifest),
                    samples=table(r.paper.samples), cycle_samples=table(r.paper.cycle_samples),
@@ -462,7 +470,7 @@ def claim_figure5(d: StudyData) -> list[Claim]:
     middle angle stays at 0 (MIDDLE_ANGLE_ZERO) and the platform does not rotate, first = -third holds for
     any rates: not a test."""
     e = d.extras
-    if e.empty or "platform_angle_rates_0" not in e or variant_column("orientation") not in e:
+    if e is None or e.empty or "platform_angle_rates_0" not in e or variant_column("orientation") not in e:
         return []
     rows = e[(e.pipeline == "simplified") & (e[variant_column("orientation")] == "euler313")]
     if rows.empty:
@@ -668,15 +676,17 @@ def motions_text(rows: pd.DataFrame) -> str:
     n_payloads = max(1, cases.payload.nunique()) if "payload" in cases else 1
     kinds = []
     for (kind, law), g in cases.groupby(["path_kind", "law"], sort=True):
-        name = {"cycle": "pick-and-place cycles"}.get(kind, f"{'constant-speed' if law == 'constant' else law} {kind}s")
-        kinds.append(f"{len(g) // n_payloads} {name}")
+        n = len(g) // n_payloads
+        name = ("pick-and-place cycle" if kind == "cycle" else f"{'constant-speed' if law == 'constant' else law} {kind}")
+        kinds.append(f"{n} {name}" + ("s" if n != 1 else ""))
     return ", ".join(kinds) + (" per payload" if n_payloads > 1 else "")
 
 
 def common_motions(rows: pd.DataFrame) -> pd.DataFrame:
     """The rows on the motions (path and payload) that every label of ``rows`` ran: one set of motions for
     every model compared (exact models are swept on more paths than the approximations)."""
-    key = rows[["path_kind", "law", "plan", "elevation", "duration", "payload"]].astype(str).agg("|".join, axis=1)
+    fields = rows[["path_kind", "law", "plan", "elevation", "duration", "payload"]].astype(object).fillna("")
+    key = pd.Series(["|".join(map(str, t)) for t in fields.itertuples(index=False)], index=rows.index)
     sets = [set(key[rows.label == label]) for label in rows.label.unique()]
     common = set.intersection(*sets) if sets else set()
     return rows[key.isin(common)]
@@ -798,9 +808,8 @@ def claim_direct_approach(d: StudyData) -> list[Claim]:
             worst = group.groupby("dt").max_abs_theta_error.max()
             slope = float(np.polyfit(np.log(worst.index.to_numpy()), np.log(worst.to_numpy()), 1)[0])
             text += f"; log-log slope of the theta error in dt {slope:.2f} on the paper's path"
-    if slope is None:
-        return [Claim("The direct approach's error is a first-order drift in dt.", text, NOT_REPRODUCED,
-                      "no convergence table to measure its order")]
+    if slope is None:  # no convergence table: no order to state
+        return []
     first_order = abs(slope - 1.0) < 0.2
     return [Claim("The direct approach's error is a first-order drift in dt.", text,
                   CONFIRMED if first_order else REFUTED, f"slope {slope:.2f}")]

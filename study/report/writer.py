@@ -207,10 +207,14 @@ def _combinations_lines(d: StudyData) -> list[str]:
             return (f"non-finite from t = {s['first_non_finite']:.3f} s ({s['n'] - s['finite']} of {s['n']} samples)"
                     if s["first_non_finite"] is not None else f"finite throughout (max abs domega "
                     f"{_fmt(c['max_abs_domega'])} rad/s)")
-        lines += [f"Which combination fails: with linsolve, `{newton['label']}` (Newton) is {fate(newton)}, while "
-                  f"the paper's `{literal['label']}` is {fate(literal)}. The same unguarded LU is fatal or harmless "
-                  "depending on the position approach and on where rounding puts the first exact zero pivot, so "
-                  "the number is machine-dependent (this path is not swept).", ""]
+        broken = [c["span"]["first_non_finite"] is not None for c in (newton, literal)]
+        meaning = ("fatal with integrated positions, harmless with Newton's" if broken == [False, True]
+                   else "fatal with Newton's positions, harmless with integrated ones" if broken == [True, False]
+                   else "fatal with either position approach" if all(broken) else "harmless with either")
+        lines += [f"Which combination fails: under linsolve, `{newton['label']}` (Newton) is {fate(newton)}, and the "
+                  f"paper's `{literal['label']}` is {fate(literal)}: the unguarded LU is {meaning} here. Where the "
+                  "first exact zero pivot falls depends on rounding, so the time can differ from machine to machine "
+                  "(this path is not swept).", ""]
     return lines
 
 
@@ -297,7 +301,7 @@ def _answer(d: StudyData, results: Path) -> list[str]:
     exact = [c for c in torque_claims if c.verdict == "confirmed"]
     consistent = [c for c in torque_claims if c.verdict == "at consistent states"]
     if ranges:
-        lines.append("- **Torques.** " + (f"{named(exact)} reproduce the reference torques"
+        lines.append("- **Torques.** " + (f"{named(exact)} reproduce{'s' if len(exact) == 1 else ''} the reference torques"
                                           + (f" ({named(consistent)} too, at consistent states)" if consistent else "")
                                           + "; " if exact else "")
                      + "; ".join(f"`{label}` errs by up to {_percent_range(r)}" for label, r in ranges.items())
@@ -310,7 +314,8 @@ def _answer(d: StudyData, results: Path) -> list[str]:
         text = "- **What the exact rows test.** "
         if consistent:
             text += ("Exudyn's exact torques and accelerations are its model evaluated at consistent states, not its "
-                     "integrator" + (f": the integrator's own torques are off by {raw[0].measurement.split(': ')[-1]}"
+                     "integrator" + (f": on the pick-and-place cycle the integrator's own torques are off by "
+                                        f"{raw[0].measurement.split(': ')[-1]}"
                                      if raw else "") + ". ")
         if copied:
             text += ", ".join(f"`{c}`" for c in copied) + " take their arm kinematics from the reference: not a test."
