@@ -610,7 +610,9 @@ def _tested(pipeline: str, variant: dict, quantity: str, passed: bool, exact_why
     the rule's result."""
     kind = comparison_kind(pipeline, variant, quantity)
     if kind == NOT_A_TEST:
-        return NOT_A_TEST, f"its {quantity} is taken from the reference as input"
+        copied = taken_from_reference(pipeline, variant)
+        return NOT_A_TEST, (f"its {', '.join(copied)} {'are' if len(copied) > 1 else 'is'} taken from the reference "
+                            "as input")
     if kind == AT_CONSISTENT:
         return AT_CONSISTENT, (exact_why if passed else off_why) + "; the engine's model at consistent states, not its integrator"
     return (CONFIRMED, exact_why) if passed else (REFUTED, off_why)

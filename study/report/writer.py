@@ -380,6 +380,11 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
         lines += ["Simplified against the typical model (Exudyn), the paper's own comparison, max |domega| (rad/s) "
                   "per chain:", "", _table(worst.rename(columns={"max_abs_omega_difference": "max abs domega (rad/s)"})), ""]
     lines += ["## Methods", "",
+              "The question: the paper builds a simplified, kinematically driven multibody model of the D3S-800 "
+              "(11 bodies, 66 absolute coordinates with Euler angles, 63 constraints plus 3 driving constraints, "
+              "FLARM constraints in place of the connecting rods) and reports that it drives the platform correctly "
+              "but gets the arm rates wrong. We rebuild the comparison with independent tools, ask which formulation "
+              "choice produces that deviation, and ask what the models can do beyond it.", "",
               f"Sweep: {data.manifest['n_cases']} cases (pipeline x variant x path); "
               f"{data.manifest['options'].get('preset') or 'custom'} preset. The paper's kind of path is a straight "
               f"line from home at {_values(lines_metrics.speed)} m/s for {_values(lines_metrics.duration)} s sampled "
