@@ -151,9 +151,10 @@ def test_report_structure_quotes_and_the_papers_own_combination(small_results, t
     literal = PipelineChoice.parse(PAPER_LITERAL)
     own = samples[(samples.label == literal.label)]
     finite = own.groupby("t").apply(lambda g: bool(np.isfinite(g[["theta", "omega"]].to_numpy(float)).all()))
-    assert (~finite).any()  # the 3-1-3 singularity under linsolve with integrated positions: it does fail
-    first = finite[~finite].index.min()
+    # (where the first exact zero pivot falls depends on rounding: here at t = 0.005 s, elsewhere it may not fall
+    # on this path at all, so both outcomes are checked against the samples, neither assumed)
+    first = f"{finite[~finite].index.min():.3f}" if (~finite).any() else "never"
     assert f"`{literal.label}` (the paper's)" in claims
-    assert f"| {int(finite.sum())} of {len(finite)} | {first:.3f} |" in claims
+    assert f"| {int(finite.sum())} of {len(finite)} | {first} |" in claims
     # masses: which are assumed, and where the others come from
     assert "- D3S-800: every value is assumed by the study" in text and "RL5-1450: CIIRC data set" in text
