@@ -43,8 +43,11 @@ def _cell(value) -> str:
 
 
 def table_markdown(rows) -> list[str]:
-    """A figure's table as Markdown lines (and a blank line after it); no lines for no rows. Columns are
-    the union of the rows' keys in order of first appearance; floats in three significant digits."""
+    """A figure's table (a list of dicts, or a DataFrame) as Markdown lines and a blank line after it; no
+    lines for no rows. Columns are the union of the rows' keys in order of first appearance; floats in
+    three significant digits."""
+    if hasattr(rows, "to_dict"):  # a DataFrame
+        rows = rows.to_dict("records")
     rows = list(rows or [])
     if not rows:
         return []
