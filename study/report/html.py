@@ -1,7 +1,7 @@
 """``delta-study html``: ``report/report.md`` as one self-contained page, ``report/index.html``.
 
-The page is the report with the section "The paper's claims" moved to the top (right after the title and
-its note), a table of contents of its sections, its tables rendered and its figures embedded as base64
+The page is the report in its own order (the answer in brief first: the page's first screen), with a
+table of contents of its sections, its tables rendered and its figures embedded as base64
 PNG data, so that the one file can be mailed, archived or opened offline: it loads nothing from anywhere
 (no scripts, fonts, style sheets or images outside the file). The Markdown is rendered by Python-Markdown
 (the ``docs`` extra) with the extensions for the subset the report uses: pipe tables, fenced code blocks
@@ -20,8 +20,6 @@ from study.errors import StudyError
 from study.io import atomic_path
 from study.paths import REPORT, ReportDir
 
-#: The section moved to the top of the page (its heading as written by ``study.report.writer``).
-CLAIMS_HEADING = "## The paper's claims"
 #: Headings listed in the table of contents: the sections (##) and their subsections (###).
 TOC_DEPTH = "2-3"
 #: The Python-Markdown extensions for the report's subset of Markdown.
@@ -85,27 +83,6 @@ def _headings(lines: list[str]) -> list[int | None]:
     return out
 
 
-def claims_first(text: str) -> str:
-    """The Markdown ``text`` with the section headed ``CLAIMS_HEADING`` (up to the next heading of its level
-    or above) moved to just before the first section (the first ``##`` heading), i.e. after the title and
-    its note. Unchanged when there is no such section or it is first already."""
-    lines = text.splitlines()
-    levels = _headings(lines)
-    starts = [i for i, line in enumerate(lines) if levels[i] == 2 and line.strip() == CLAIMS_HEADING]
-    if not starts:
-        return text
-    start = starts[0]
-    end = next((i for i in range(start + 1, len(lines)) if levels[i] is not None and levels[i] <= 2), len(lines))
-    first = next(i for i in range(len(lines)) if levels[i] == 2)
-    if first == start:
-        return text
-    section = lines[start:end]
-    if section[-1].strip():
-        section.append("")
-    rest = lines[:start] + lines[end:]
-    return "\n".join(rest[:first] + section + rest[first:]) + ("\n" if text.endswith("\n") else "")
-
-
 def _embed_images(body: str, base: Path) -> str:
     """Every ``<img src>`` replaced by its file's bytes as a data URI; an external or missing image is an
     error (the page must load nothing from outside itself)."""
@@ -157,7 +134,7 @@ def render(text: str, base: Path) -> str:
     # No raw HTML: '<' and '&' in the text are shown as written (see the module docstring).
     md.preprocessors.deregister("html_block")
     md.inlinePatterns.deregister("html")
-    body = md.convert(claims_first(text))
+    body = md.convert(text)
     body = _embed_images(body, base)
     body = body.replace("<table>", '<div class="scroll"><table>').replace("</table>", "</table></div>")
     body = _mark_claims(body)

@@ -1,4 +1,4 @@
-"""The HTML report (``study/report/html.py``): the claims first, a table of contents, tables and figures inside the
+"""The HTML report (``study/report/html.py``): the report's order (the answer first), a table of contents, tables and figures inside the
 one file, nothing loaded from outside; and, where a Chromium is installed, what a real browser draws."""
 
 import base64
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from study.errors import StudyError
-from study.report.html import claims_first, write_html
+from study.report.html import write_html
 
 #: The pick-and-place cycle of the paper step through a few cheap choices (the full set takes ~15 s).
 SMALL_CYCLE = ("loop-closure", "simplified", "lumped-mass")
@@ -130,16 +130,16 @@ def small_report(tmp_path) -> Path:
     return tmp_path
 
 
-def test_claims_first_toc_tables_and_embedded_figure(small_report):
+def test_report_order_toc_tables_and_embedded_figure(small_report):
     page_path = write_html(small_report)
     assert page_path == small_report / "index.html"
     text = page_path.read_text()
     page = Page(text)
     names = [name for _, _, name in page.headings]
-    assert names == ["A small report", "The paper's claims", "A subsection of the claims", "The answer in brief",
-                     "Figures", "Provenance"]
-    # the title's note stays with the title, above the claims
-    assert text.index("Generated for a test") < text.index("The paper's claims</h2>")
+    # the report's own order: the page opens on what report.md opens on
+    assert names == ["A small report", "The answer in brief", "Figures", "The paper's claims",
+                     "A subsection of the claims", "Provenance"]
+    assert text.index("Generated for a test") < text.index("The answer in brief</h2>")
     # the table of contents links every section and subsection, in the page's order
     assert page.toc == ["#" + hid for tag, hid, _ in page.headings if tag != "h1"]
     # the claims table: a header and two rows of three cells (the escaped '|' and the code span's stay inside)
@@ -154,15 +154,6 @@ def test_claims_first_toc_tables_and_embedded_figure(small_report):
     assert base64.b64decode(src.split(",", 1)[1]) == (small_report / "figures" / "fig_test.png").read_bytes()
     # nothing a tag would load comes from outside the file
     assert page.loads == [src]
-
-
-def test_claims_first_leaves_other_reports_alone():
-    no_claims = "# T\n\n## A\n\nx\n"
-    assert claims_first(no_claims) == no_claims
-    first = "# T\n\n## The paper's claims\n\nc\n\n## A\n\nx\n"
-    assert claims_first(first) == first
-    last = "# T\n\nnote\n\n## A\n\nx\n\n## The paper's claims\n\nc\n"
-    assert claims_first(last) == "# T\n\nnote\n\n## The paper's claims\n\nc\n\n## A\n\nx\n\n"
 
 
 def test_errors_name_what_is_missing(tmp_path, small_report):
@@ -208,7 +199,10 @@ def test_generated_report(generated_report):
     page = Page(text)
     source = (generated_report / "report.md").read_text()
     h2 = [name for tag, _, name in page.headings if tag == "h2"]
-    assert h2[0] == "The paper's claims" and "The answer in brief" in h2
+    # the first screen is the answer in brief, and it carries numbers (the answer with its measurements)
+    assert h2[0] == "The answer in brief" and "The paper's claims" in h2
+    brief = source.split("## The answer in brief", 1)[1].split("\n## ", 1)[0]
+    assert re.search(r"\d", brief)
     # every pipe table of report.md is one HTML table whose every row has the header's number of cells
     columns = _pipe_tables(source)
     assert len(columns) >= 3 and sorted(rows[0] for rows in page.tables) == sorted(columns)
