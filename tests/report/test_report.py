@@ -48,7 +48,7 @@ def test_report_from_small_results(small_results, tmp_path):
     assert [text.index(s) for s in order] == sorted(text.index(s) for s in order)
     for figure in ("fig1_robot", "fig2_arm_rates", "fig3_platform_rates", "fig4_sparsity", "fig5_deviation"):
         assert (tmp_path / "report" / "figures" / f"{figure}.png").exists()
-        assert (tmp_path / "report" / "figures" / f"{figure}.svg").exists()
+        assert not (tmp_path / "report" / "figures" / f"{figure}.svg").exists()  # PNG only (FORMATS)
     # no bench run and no convergence table in these results: the report says so instead of drawing
     assert "`fig6_cost`: not drawn" in text and "`fig7_convergence`: not drawn" in text
     # the claim about the stated model quotes the sweep's own number

@@ -18,7 +18,7 @@ from study.pipelines import REFERENCE, get_spec  # noqa: E402
 from study.pipelines.spec import Style  # noqa: E402
 
 plt.rcParams.update({"figure.dpi": 110, "savefig.dpi": 130, "font.size": 9, "axes.grid": True,
-                     "grid.alpha": 0.3, "svg.hashsalt": "delta-study"})
+                     "grid.alpha": 0.3})
 
 def chain_angles_deg(manifest: Path) -> tuple[float, ...]:
     """The chain angles (deg) of the robot a result was computed for, from its manifest."""
@@ -91,14 +91,19 @@ def fmt(x) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{x:.2e}"
 
 
+#: The formats every figure is saved in: PNG, what report.md and the HTML page show (SVG, which nothing
+#: read, was 20-35 % of the drawing time).
+FORMATS = ("png",)
+
+
 def save(fig, out: Path, name: str) -> list[str]:
+    """``fig`` written atomically as ``out/name.<format>`` for each of ``FORMATS``; the paths, PNG first."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for suffix in ("png", "svg"):
+    for suffix in FORMATS:
         path = out / f"{name}.{suffix}"
         with atomic_path(path) as tmp:
-            fig.savefig(tmp, format=suffix, bbox_inches="tight",
-                        metadata={"Date": None} if suffix == "svg" else None)
+            fig.savefig(tmp, format=suffix, bbox_inches="tight")
         paths.append(str(path))
     plt.close(fig)
     return paths
