@@ -328,7 +328,8 @@ def cmd_run(args) -> int:
 FORWARD_OPTIONS = {"loop-closure": ("study.delta.forward", "ForwardOptions"),
                    "pinocchio": ("study.pipelines.pinocchio.pipeline", "PinocchioOptions"),
                    "mujoco": ("study.pipelines.mujoco.options", "Options"),
-                   "exudyn": ("study.pipelines.exudyn.pipeline", "Options")}
+                   "exudyn": ("study.pipelines.exudyn.pipeline", "Options"),
+                   "simplified": ("study.pipelines.simplified.forward", "ForwardSettings")}
 
 
 def _forward_replace(options, **changes):

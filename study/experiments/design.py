@@ -97,9 +97,10 @@ TORQUE_CHOICES = ("loop-closure", "simplified", "simplified:rod_mass=ignored", "
 PAYLOADS = (0.0, 2.0)
 #: The forward-dynamics study: every engine driven by the reference torques along the path's law (the
 #: reference's own forward dynamics, Pinocchio, MuJoCo's arm-actuated robot, Exudyn's typical model with
-#: its rods), and Pinocchio's inverse dynamics, a fourth formulation of the torques.
+#: its rods, the paper's simplified model reduced to its arm angles), and Pinocchio's inverse dynamics, a
+#: fourth formulation of the torques.
 FORWARD_CHOICES = ("loop-closure:mode=forward", "pinocchio", "pinocchio:mode=forward",
-                   "mujoco:mode=forward,drive=arms", "exudyn:mode=forward")
+                   "mujoco:mode=forward,drive=arms", "exudyn:mode=forward", "simplified:mode=forward")
 
 PRESETS = {
     "report": Preset("report", (

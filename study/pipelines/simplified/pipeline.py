@@ -13,7 +13,8 @@ from study.pipelines.simplified import model as mbs
 from study.pipelines.simplified.solver import POSITIONS, SOLVERS, Options, solve_trajectory, svd_rank
 from study.delta.robot import Robot
 from study.pipelines.result import PipelineResult, variant_label
-from study.pipelines.spec import QUANTITY_METRICS, Accuracy, PipelineSpec, Tolerance, absolute, chaotic, relative
+from study.pipelines.spec import (MODES, QUANTITY_METRICS, Accuracy, PipelineSpec, Tolerance, absolute, chaotic,
+                                  mode_quantities, relative)
 from study.delta.trajectory import Trajectory
 
 NAME = "simplified"
@@ -25,6 +26,9 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "solver": SOLVERS,
     "jacobian": mbs.JACOBIANS,
     "rod_mass": mbs_dynamics.ROD_MASS,
+    # inverse first: the motion in, torques out; forward: driven by torques, the arm angles integrated
+    # (study/pipelines/simplified/forward.py)
+    "mode": MODES,
 }
 
 #: Unit roundoff of IEEE double: the relative error of a backward-stable solve is ~ EPS cond (Higham,
@@ -36,11 +40,19 @@ PLATFORM_ANGLES = slice(6 * mbs.PLATFORM + 3, 6 * mbs.PLATFORM + 6)
 
 #: What the compiled block solver is written for (study.pipelines.simplified.compiled.SUPPORTED): the exact model.
 BLOCK_SOLVES = {"orientation": "hybrid", "flarm": "spin", "position": "newton", "jacobian": "exact"}
+#: What mode=forward integrates (study.pipelines.simplified.forward): the exact model with the block
+#: solver's kernels and the reference's mass model (the rods lumped).
+FORWARD_SOLVES = {**BLOCK_SOLVES, "solver": "block", "rod_mass": "lumped"}
 
 
 def check_combination(variant: dict) -> None:
     """Refuse, in one line, a resolved variant the model does not define (the spec calls it on every
     resolve, so a sweep refuses before any work)."""
+    if variant.get("mode") == "forward":
+        other = {k: variant[k] for k, v in FORWARD_SOLVES.items() if variant[k] != v}
+        if other:
+            raise VariantError(f"pipeline {NAME!r}: mode=forward integrates the exact model only "
+                               f"({variant_label(FORWARD_SOLVES)}), not {variant_label(other)}")
     if variant["jacobian"] == "heading-sign" and variant["orientation"] == "bryant123":
         raise VariantError(f"pipeline {NAME!r}: variant jacobian=heading-sign needs 3-1-3 forearms "
                            "(orientation hybrid or euler313), got orientation=bryant123")
@@ -118,8 +130,12 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options | 
     ``ok`` otherwise, a promise of that accuracy. Under lu a singular C_qd or a failed Newton raises
     SolverError instead.
     """
-    options = Options() if options is None else options
     variant = _resolve(variant)
+    if variant["mode"] == "forward":  # driven by torques (forward.py); options: its ForwardSettings
+        from study.pipelines.simplified.forward import run_forward
+
+        return run_forward(robot, trajectory, variant, options)
+    options = Options() if options is None else options
     start = time.perf_counter()
     model = _model(robot, variant, trajectory.position[0])
     setup = time.perf_counter() - start
@@ -327,6 +343,10 @@ def is_exact(variant: dict) -> bool:
 
 
 def _accuracy(variant: dict) -> Accuracy | None:
+    if variant.get("mode") == "forward":
+        from study.pipelines.simplified.forward import FORWARD_ACCURACY
+
+        return FORWARD_ACCURACY
     # issues 3 and 11, what its status checks (Options.abs_* and rel_tau): the Newton tolerance 1e-11 gives ~5e-11
     # issue 12: the torques within rel_tau of each chain's peak with the rods lumped (exact for this
     # mass model); rod_mass=ignored is the simplification the study measures, it states no torque accuracy
@@ -349,6 +369,12 @@ def _tolerances(variant: dict):
     # tau by 25 N m. Only its status and the order of its errors reproduce (values at or below the
     # Newton's inconsistency threshold count as equal): two decades, as its platform angle (the platform
     # spins freely once it diverges) measured 556 rad on one machine and 15320 rad on another (1.44).
+    if variant.get("mode") == "forward":
+        # a fixed sequence of ~2000 RK4 steps (4000 on the cycle with the estimate), deterministic but for
+        # where Newton stops below 1e-13 on another BLAS or CPU: ~1e-13 relative in M_r and h_r per
+        # evaluation, ~1e-13 rad at the end; the errors themselves are ~5e-10 rad on the cycle, so a decade
+        # above the roundoff floor and well below a real change of the error
+        return absolute(theta=1e-11, omega=1e-10, alpha=1e-8, residual=1e-12)
     if variant["flarm"] == "azimuth" and variant["solver"] == "lstsq":
         return chaotic(floor=Options().inconsistent_tol, decades=2.0)
     if not is_exact(variant):
@@ -362,6 +388,8 @@ def _tolerances(variant: dict):
 SPEC = PipelineSpec(
     name=NAME, run=run, describe=describe, variants=VARIANTS, label="simplified (ours)", colour="tab:blue",
     summary="the paper's simplified absolute-coordinate MBS model, our own solver",
-    quantities=("theta", "omega", "alpha", "tau"), packages=("scipy",), sources=("study/pipelines/simplified",),
+    quantities=("theta", "omega", "alpha", "tau"),
+    variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")), packages=("scipy",),
+    sources=("study/pipelines/simplified", "study/delta/forward.py", "study/delta/dynamics.py"),
     accuracy=_accuracy, tolerances=_tolerances, check=check_combination,
 )
