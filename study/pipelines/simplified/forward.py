@@ -51,11 +51,12 @@ import numpy as np
 from numba import njit
 
 from study.delta.dynamics import require_inertia
+from study.delta.kinematics import SINGULAR_TOLERANCE
 from study.delta.forward import (PathTorque, _inverse3, _nodes, _stage_times, _steps_per_piece,
                                  estimate_status, start_state, torque_label)
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
-from study.errors import ParameterError, SolverError
+from study.errors import ParameterError, SolverError, UnreachableError
 from study.pipelines.result import PipelineResult
 from study.pipelines.simplified import compiled as cb
 from study.pipelines.simplified import dynamics as mbs_dynamics
@@ -69,13 +70,14 @@ EPS = float(np.finfo(float).eps)
 FORWARD_ACCURACY = Accuracy(abs_theta=1e-8, rel_omega=1e-7, rel_alpha=1e-6)
 
 # Kernel status codes (0: fine)
-_NOT_CONVERGED, _SINGULAR, _ARMS_SINGULAR, _NOT_DEFINITE, _NON_FINITE = 1, 2, 3, 4, 5
+_NOT_CONVERGED, _SINGULAR, _ARMS_SINGULAR, _NOT_DEFINITE, _NON_FINITE, _ALIGNED = 1, 2, 3, 4, 5, 6
 _WHY = {_NOT_CONVERGED: "Newton on the arm-driven constraints did not converge",
         _SINGULAR: "C_qd is singular (an exactly zero pivot or a condition estimate above max_cond)",
         _ARMS_SINGULAR: "the arm-driven Jacobian is singular (H = d theta / dP: an arm and its forearms "
                         "aligned, the workspace boundary)",
         _NOT_DEFINITE: "the reduced mass matrix M_r is not positive definite",
-        _NON_FINITE: "non-finite accelerations"}
+        _NON_FINITE: "non-finite accelerations",
+        _ALIGNED: "a chain reaches its aligned arm-forearm pose (the elbow-out branch's boundary)"}
 
 
 @dataclass(frozen=True)
@@ -160,6 +162,7 @@ class _Layout:
     com: np.ndarray         # (11, 3) centre of mass from the reference point, body frame (m)
     inertia: np.ndarray     # (11, 3, 3) about the centre of mass, body frame (kg m^2)
     gravity: float
+    e_r: np.ndarray         # (3, 3) radial unit vector of each chain (base frame)
 
     @classmethod
     def of(cls, model: mbs.Model, masses: mbs_dynamics.MassModel) -> "_Layout":
@@ -173,10 +176,12 @@ class _Layout:
         return cls(geo=layout.arrays(), psi_q=psi_q, psi_pos=position[psi_q],
                    mass=np.ascontiguousarray(masses.mass, dtype=float),
                    com=np.ascontiguousarray(masses.com, dtype=float),
-                   inertia=np.ascontiguousarray(masses.inertia, dtype=float), gravity=float(masses.gravity))
+                   inertia=np.ascontiguousarray(masses.inertia, dtype=float), gravity=float(masses.gravity),
+                   e_r=np.ascontiguousarray(model.robot.e_r, dtype=float))
 
     def arrays(self) -> tuple:
-        return (self.psi_q, self.psi_pos, self.mass, self.com, self.inertia, np.array([self.gravity]))
+        return (self.psi_q, self.psi_pos, self.mass, self.com, self.inertia,
+                np.array([self.gravity, SINGULAR_TOLERANCE]), self.e_r)
 
 
 @njit(cache=True)
@@ -304,6 +309,16 @@ def _evaluate(theta, omega, geo, lay, ws, fw, opts, counts):
     if status != 0:
         return status
     info[0], info[1], info[2] = r, cond, cond_H
+    # the elbow-out branch, as the reference's check: d_i . db_i/dtheta_i < -tol L Lf, with d_i along the
+    # forearm's body z (from the platform up to the arm tip) and db_i/dtheta_i = L (-sin e_r - cos e_z)
+    e_r, tol_aligned = lay[6], lay[5][1]
+    for i in range(3):
+        f = 4 + 2 * i  # forearm 1 of chain i (its twin is parallel)
+        c, s = math.cos(theta[i]), math.sin(theta[i])
+        j_theta = (-s * (A[f, 0, 2] * e_r[i, 0] + A[f, 1, 2] * e_r[i, 1] + A[f, 2, 2] * e_r[i, 2])
+                   - c * A[f, 2, 2])
+        if not j_theta < -tol_aligned:
+            return _ALIGNED
     for i in range(n_dep):
         for k in range(3):
             N[dependent[i], k] = X[i, 0] * Hinv[0, k] + X[i, 1] * Hinv[1, k] + X[i, 2] * Hinv[2, k]
@@ -413,7 +428,8 @@ def _kernel(integrate, geo, lay, opts, q0, nodes, steps, tau, y0, out, theta, om
 
     ``integrate``: classical RK4 over the pieces between ``nodes``, ``steps[k]`` equal steps on piece k,
     the torque at every step's start, middle and end in ``tau`` (n_steps, 3, 3); the states (theta, omega,
-    W) at the nodes into ``out``; ``worst`` collects max |C|, cond(C_qd) and cond(H) over the evaluations.
+    W) at the nodes into ``out``; ``worst`` collects max |C|, cond(C_qd) and cond(H) over the evaluations
+    (worst[3:9]: the state where an evaluation failed).
     Otherwise: the states ``theta``, ``omega`` (n, 3) under the torques ``tau`` (n, 1, 3) evaluated in order
     (each the next one's predictor): alpha = M_r^-1 (tau - h_r), q, qdot, M_r, h_r and (max |C|, cond(C_qd),
     cond(H)) per state. Returns (status, index of the failing step or state, or -1; evaluations)."""
@@ -456,6 +472,15 @@ def _kernel(integrate, geo, lay, opts, q0, nodes, steps, tau, y0, out, theta, om
                     s = _rate(y + hstep * k3, tau[j, 2], k4, geo, lay, ws, fw, opts, counts, M_inv)
                 count += 1
                 if s != 0:
+                    for i in range(6):  # the state that failed, for the message
+                        if stage == 0:
+                            worst[3 + i] = y[i]
+                        elif stage == 1:
+                            worst[3 + i] = y[i] + 0.5 * hstep * k1[i]
+                        elif stage == 2:
+                            worst[3 + i] = y[i] + 0.5 * hstep * k2[i]
+                        else:
+                            worst[3 + i] = y[i] + hstep * k3[i]
                     return s, j, count
                 for i in range(3):
                     worst[i] = max(worst[i], info[i])
@@ -500,8 +525,8 @@ class ArmDrivenModel:
                                   counts=counts)
         if status != 0:
             where = f"t = {t[k]:.6f} s" if t is not None else f"state {k}"
-            raise SolverError(f"simplified forward model at {where}, theta = "
-                              f"({', '.join(f'{x:.4f}' for x in np.degrees(theta[k]))}) deg: {_WHY[status]}")
+            why, error = self._why(status, theta[k])
+            raise error(f"simplified forward model at {where}, {why}")
         out["counts"] = counts
         return out
 
@@ -511,7 +536,7 @@ class ArmDrivenModel:
         args = dict(nodes=e1, steps=np.empty(0, dtype=np.int64), tau=e3, y0=np.empty(7), out=np.empty((0, 7)),
                     theta=e2, omega=e2, alpha=e2, q_out=np.empty((0, mbs.N_COORDINATES)),
                     qdot_out=np.empty((0, mbs.N_COORDINATES)), M_out=e3, h_out=e2, info_out=e2,
-                    counts=np.zeros(2, dtype=np.int64), worst=np.zeros(3))
+                    counts=np.zeros(2, dtype=np.int64), worst=np.zeros(9))
         args.update(given)
         if not integrate:
             args["tau"] = np.ascontiguousarray(args["tau"]).reshape(-1, 1, 3)  # the kernel reads tau[k, 0]
@@ -538,15 +563,28 @@ class ArmDrivenModel:
             raise ParameterError("the applied torques are not finite")
         out = np.empty((len(nodes), 7))
         counts = np.zeros(2, dtype=np.int64)
-        worst = np.zeros(3)
+        worst = np.zeros(9)
         status, j, evaluations = self._call(True, nodes=np.ascontiguousarray(nodes, dtype=float),
                                             steps=np.ascontiguousarray(steps, dtype=np.int64), tau=tau,
                                             y0=np.ascontiguousarray(y0, dtype=float), out=out, counts=counts,
                                             worst=worst)
         if status != 0:
-            raise SolverError(f"simplified forward dynamics stopped at t = {times[j, 0]:.6f} s: {_WHY[status]}")
+            why, error = self._why(status, worst[3:6])
+            raise error(f"simplified forward dynamics stopped at t = {times[j, 0]:.6f} s: {why}")
         return out, {"evaluations": int(evaluations), "newton_iterations": int(counts[0]),
-                     "factorizations": int(counts[1]), "worst": worst}
+                     "factorizations": int(counts[1]), "worst": worst[:3]}
+
+    def _why(self, status: int, theta: np.ndarray) -> str:
+        """The failure's message and error class (UnreachableError where the robot left its workspace:
+        past the elbow-out branch, or, by the closed form's forward kinematics, no assembly at all)."""
+        from study.delta.forward import platform_positions
+
+        where = f"theta = ({', '.join(f'{x:.4f}' for x in np.degrees(theta))}) deg: {_WHY[status]}"
+        if status in (_NOT_CONVERGED, _ARMS_SINGULAR, _SINGULAR) and not np.isfinite(
+                platform_positions(self.robot, theta)).all():
+            where += " (these arm angles have no assembly: the robot left its workspace)"
+            status = _ALIGNED
+        return where, (UnreachableError if status == _ALIGNED else SolverError)
 
 
 def _run_once(fm: ArmDrivenModel, torque, t: np.ndarray, y0: np.ndarray, settings: ForwardSettings) -> dict:
