@@ -28,6 +28,11 @@ supplies the rest:
   carry no inertia, so the 66 x 66 M is singular (rank 48: the arms' and forearms' transverse rotations,
   every body's translation); the reduction never inverts M, only the 3 x 3 M_r, which is positive definite
   because the arms carry inertia about their axes (measured cond(M_r) on the cycle: README.md).
+- **The workspace.** A state past the elbow-out branch's boundary (the reference's criterion
+  d_i . db_i/dtheta_i < -1e-6 L Lf, with d_i along the model's forearm axis) stops the run with one line
+  (UnreachableError), as the reference's forward dynamics stops; so does a state without an assembly (Newton
+  fails there). A Newton that does not converge otherwise, a singular C_qd or H, or an M_r that is not
+  positive definite: SolverError, one line, no result.
 
 Everything per evaluation is compiled (numba, cached on disk; the first run in a fresh clone compiles for
 ~1 min), calling the block solver's kernels (``compiled._evaluate_and_factorize``, ``_solve``, ``_gamma``,

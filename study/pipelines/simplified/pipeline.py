@@ -129,6 +129,10 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict, options: Options | 
     or its predicted effect exceeds the accuracy; drift and predicted arm-rate error in the message);
     ``ok`` otherwise, a promise of that accuracy. Under lu a singular C_qd or a failed Newton raises
     SolverError instead.
+
+    ``mode=forward`` (``study.pipelines.simplified.forward.run_forward``, ``options`` a ``ForwardSettings``):
+    driven by torques, theta, omega, alpha integrated from the path's start; tau is its input
+    (``extra["tau_input"]``).
     """
     variant = _resolve(variant)
     if variant["mode"] == "forward":  # driven by torques (forward.py); options: its ForwardSettings
