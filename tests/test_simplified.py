@@ -347,9 +347,9 @@ def test_unknown_variant_is_an_error():
         resolve_variant("simplified", {"spin": "on"})
     with pytest.raises(VariantError, match="3-1-3 forearms"):
         run(None, None, {"orientation": "bryant123", "jacobian": "heading-sign", "solver": "lu"})
-    assert list(VARIANTS) == ["orientation", "flarm", "position", "solver", "jacobian", "rod_mass"]
+    assert list(VARIANTS) == ["orientation", "flarm", "position", "solver", "jacobian", "rod_mass", "mode"]
     assert DEFAULT == {"orientation": "hybrid", "flarm": "spin", "position": "newton", "solver": "block",
-                       "jacobian": "exact", "rod_mass": "lumped"}
+                       "jacobian": "exact", "rod_mass": "lumped", "mode": "inverse"}
 
 
 # ---- solver=linsolve: the paper's MATLAB linsolve (unguarded LU) ----

@@ -181,7 +181,8 @@ def test_a_coarse_step_is_not_ok_unless_refined(robot):
 
 
 @pytest.mark.parametrize("variant", [{"solver": "lu"}, {"rod_mass": "ignored"}, {"flarm": "azimuth", "solver": "lstsq"},
-                                     {"orientation": "euler313", "solver": "lu"}, {"position": "integrate", "solver": "lu"}])
+                                     {"orientation": "euler313", "solver": "lu"},
+                                     {"position": "integrate", "solver": "lu"}])
 def test_forward_mode_needs_the_exact_model(robot, variant):
     with pytest.raises(VariantError) as error:
         get_spec("simplified").resolve({**variant, **FORWARD})
@@ -201,7 +202,8 @@ def test_leaving_the_workspace_stops_with_one_line(robot):
     # (where the reference's own forward dynamics stops too)
     trajectory = straight_line(robot, speed=0.0, duration=1.0)
     with pytest.raises(UnreachableError) as error:
-        run_pipeline("simplified", robot, trajectory, FORWARD, sf.ForwardSettings(torque=Constant(150.0), estimate=False))
+        run_pipeline("simplified", robot, trajectory, FORWARD,
+                     sf.ForwardSettings(torque=Constant(150.0), estimate=False))
     assert "\n" not in str(error.value) and "t = 0.053" in str(error.value)
 
 

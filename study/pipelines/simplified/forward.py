@@ -501,9 +501,10 @@ def _kernel(integrate, geo, lay, opts, q0, nodes, steps, tau, y0, out, theta, om
 class ArmDrivenModel:
     """The simplified model of ``robot`` driven by its arm angles (module doc), assembled at ``P0``.
 
-    ``reduced(theta, omega)`` evaluates states (n, 3) and returns M_r (n, 3, 3), h_r (n, 3), q and qdot
-    (n, 66), and (max |C|, cond(C_qd), cond(H)) (n, 3): the model's own forward-dynamics terms, for the
-    tests and diagnostics."""
+    ``states(theta, omega, tau)`` evaluates states (n, 3) in order and returns alpha (n, 3), M_r (n, 3, 3),
+    h_r (n, 3), q and qdot (n, 66), and (max |C|, cond(C_qd), cond(H)) (n, 3): the model's own
+    forward-dynamics terms (``reduced``: M_r and h_r alone), for the run's outputs, the tests and
+    diagnostics; ``integrate`` is the RK4 run."""
 
     def __init__(self, robot: Robot, P0: np.ndarray, settings: ForwardSettings | None = None):
         inertia = require_inertia(robot)
