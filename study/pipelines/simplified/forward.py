@@ -498,6 +498,12 @@ def _kernel(integrate, geo, lay, opts, q0, nodes, steps, tau, y0, out, theta, om
 # ---------------------------------------------------------------------------------------------------------
 # Python face
 # ---------------------------------------------------------------------------------------------------------
+def _writable(x) -> np.ndarray:
+    """A C-ordered, writable float64 copy: the one array type the compiled kernel is specialised for (a
+    read-only view, e.g. of ``np.broadcast_to``, would compile a second specialisation)."""
+    return np.array(x, dtype=float, order="C")
+
+
 class ArmDrivenModel:
     """The simplified model of ``robot`` driven by its arm angles (module doc), assembled at ``P0``.
 
@@ -518,10 +524,9 @@ class ArmDrivenModel:
 
     def states(self, theta: np.ndarray, omega: np.ndarray, tau: np.ndarray | None = None, t=None) -> dict:
         """Evaluate states in order; raises SolverError (one line) where the model cannot."""
-        theta = np.ascontiguousarray(np.atleast_2d(theta), dtype=float)
-        omega = np.ascontiguousarray(np.broadcast_to(omega, theta.shape), dtype=float)
-        tau = np.zeros(theta.shape) if tau is None else np.ascontiguousarray(np.broadcast_to(tau, theta.shape),
-                                                                               dtype=float)
+        theta = _writable(np.atleast_2d(theta))
+        omega = _writable(np.broadcast_to(omega, theta.shape))
+        tau = np.zeros(theta.shape) if tau is None else _writable(np.broadcast_to(tau, theta.shape))
         n = len(theta)
         out = dict(alpha=np.empty((n, 3)), q=np.empty((n, mbs.N_COORDINATES)), qdot=np.empty((n, mbs.N_COORDINATES)),
                    M_r=np.empty((n, 3, 3)), h_r=np.empty((n, 3)), info=np.empty((n, 3)))
@@ -545,7 +550,7 @@ class ArmDrivenModel:
                     counts=np.zeros(2, dtype=np.int64), worst=np.zeros(9))
         args.update(given)
         if not integrate:
-            args["tau"] = np.ascontiguousarray(args["tau"]).reshape(-1, 1, 3)  # the kernel reads tau[k, 0]
+            args["tau"] = _writable(args["tau"]).reshape(-1, 1, 3)  # the kernel reads tau[k, 0]
         return _kernel(integrate, self.layout.geo, self.layout.arrays(), self.opts, self.q0, args["nodes"],
                        args["steps"], args["tau"], args["y0"], args["out"], args["theta"], args["omega"],
                        args["alpha"], args["q_out"], args["qdot_out"], args["M_out"], args["h_out"],
@@ -564,16 +569,14 @@ class ArmDrivenModel:
         """States (theta, omega, W) at ``nodes`` by RK4 (``steps[k]`` steps on piece k); and the evaluations,
         Newton iterations and factorizations, and the worst (max |C|, cond(C_qd), cond(H))."""
         times = _stage_times(nodes, steps)
-        tau = np.ascontiguousarray(np.asarray(tau_of_t(times.ravel()), dtype=float).reshape(len(times), 3, 3))
+        tau = _writable(np.asarray(tau_of_t(times.ravel()), dtype=float).reshape(len(times), 3, 3))
         if not np.isfinite(tau).all():
             raise ParameterError("the applied torques are not finite")
         out = np.empty((len(nodes), 7))
         counts = np.zeros(2, dtype=np.int64)
         worst = np.zeros(9)
-        status, j, evaluations = self._call(True, nodes=np.ascontiguousarray(nodes, dtype=float),
-                                            steps=np.ascontiguousarray(steps, dtype=np.int64), tau=tau,
-                                            y0=np.ascontiguousarray(y0, dtype=float), out=out, counts=counts,
-                                            worst=worst)
+        status, j, evaluations = self._call(True, nodes=_writable(nodes), steps=np.array(steps, dtype=np.int64),
+                                            tau=tau, y0=_writable(y0), out=out, counts=counts, worst=worst)
         if status != 0:
             why, error = self._why(status, worst[3:6])
             raise error(f"simplified forward dynamics stopped at t = {times[j, 0]:.6f} s: {why}")
@@ -663,6 +666,9 @@ def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, settings=No
     torque = settings.torque if settings.torque is not None else PathTorque(robot, trajectory, rods=True)
     theta0, omega0 = start_state(robot, trajectory)
     y0 = np.concatenate([theta0, omega0, [0.0]])
+    # the start state once: loads the compiled kernel (or compiles it, in a fresh clone) outside the timing,
+    # and refuses a start the model cannot assemble before any integration
+    fm.states(theta0[None], omega0[None], t=trajectory.t[:1])
     setup = time.perf_counter() - start
     start = time.perf_counter()
     run_settings, totals = settings, {"evaluations": 0, "newton_iterations": 0, "factorizations": 0}
