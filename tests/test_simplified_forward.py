@@ -226,3 +226,17 @@ def test_simulate_runs_the_forward_mode(tmp_path):
     assert np.abs(frame.theta - pd.read_csv(inverse).theta).max() <= sf.FORWARD_ACCURACY.abs_theta
     meta = json.loads((tmp_path / "sim.json").read_text())
     assert meta["status"] == "ok" and meta["options"]["torque"] == "reference"
+    # a torque file (the run output's tau, linear between its samples: the open loop drifts off the path)
+    # drives this model and the reference's forward dynamics alike: one input, one mass model, each within
+    # its stated accuracy of the exact motion (measured 4e-12 rad apart)
+    runs = {}
+    for name in ("simplified", "loop-closure"):
+        out = tmp_path / f"{name}.csv"
+        assert main(["simulate", "--pipeline", name, "--torque", str(inverse), *short, "--out", str(out)]) == 0
+        runs[name] = pd.read_csv(out)
+    assert np.abs(runs["simplified"].theta - runs["loop-closure"].theta).max() <= sf.FORWARD_ACCURACY.abs_theta
+    # a variant the forward mode does not define: one line, exit 2, no file
+    refused = tmp_path / "refused.csv"
+    assert main(["simulate", "--pipeline", "simplified", "--variant", "solver=lu", "--torque", "reference", *short,
+                 "--out", str(refused)]) == 2
+    assert not refused.exists() and not (tmp_path / "refused.json").exists()
