@@ -374,11 +374,13 @@ def _tolerances(variant: dict):
     # Newton's inconsistency threshold count as equal): two decades, as its platform angle (the platform
     # spins freely once it diverges) measured 556 rad on one machine and 15320 rad on another (1.44).
     if variant.get("mode") == "forward":
-        # a fixed sequence of ~2000 RK4 steps (4000 on the cycle with the estimate), deterministic but for
-        # where Newton stops below 1e-13 on another BLAS or CPU: ~1e-13 relative in M_r and h_r per
-        # evaluation, ~1e-13 rad at the end; the errors themselves are ~5e-10 rad on the cycle, so a decade
-        # above the roundoff floor and well below a real change of the error
-        return absolute(theta=1e-11, omega=1e-10, alpha=1e-8, residual=1e-12)
+        # a fixed sequence of 2000 RK4 steps on the cycle (and 1000 of the estimate), compiled loops without
+        # BLAS, deterministic but for where Newton stops below 1e-13 on another CPU (its own rounding, FMA):
+        # ~1e-13 relative in M_r and h_r per evaluation, ~1e-13 rad and ~1e-12 rad/s at the end. The errors
+        # themselves are 4.6e-10 rad, 4e-9 rad/s and 3e-8 rad/s^2 on the cycle: each tolerance is ~100 x
+        # the roundoff and a fraction of the error it guards (a real change of the numerics moves those);
+        # the residual max |C| sits anywhere below the Newton tolerance 1e-13
+        return absolute(theta=1e-11, omega=1e-10, alpha=1e-9, residual=1e-12)
     if variant["flarm"] == "azimuth" and variant["solver"] == "lstsq":
         return chaotic(floor=Options().inconsistent_tol, decades=2.0)
     if not is_exact(variant):
