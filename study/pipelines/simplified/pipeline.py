@@ -377,7 +377,7 @@ def _tolerances(variant: dict):
         # a fixed sequence of 2000 RK4 steps on the cycle (and 1000 of the estimate), compiled loops without
         # BLAS, deterministic but for where Newton stops below 1e-13 on another CPU (its own rounding, FMA):
         # ~1e-13 relative in M_r and h_r per evaluation, ~1e-13 rad and ~1e-12 rad/s at the end. The errors
-        # themselves are 4.6e-10 rad, 4e-9 rad/s and 3e-8 rad/s^2 on the cycle: each tolerance is ~100 x
+        # themselves are 4.7e-10 rad, 3e-9 rad/s and 3.3e-8 rad/s^2 on the cycle: each tolerance is ~100 x
         # the roundoff and a fraction of the error it guards (a real change of the numerics moves those);
         # the residual max |C| sits anywhere below the Newton tolerance 1e-13
         return absolute(theta=1e-11, omega=1e-10, alpha=1e-9, residual=1e-12)
