@@ -35,7 +35,7 @@ supplies the rest:
   positive definite: SolverError, one line, no result.
 
 Everything per evaluation is compiled (numba, cached on disk; the first run in a fresh clone compiles for
-~1 min), calling the block solver's kernels (``compiled._evaluate_and_factorize``, ``_solve``, ``_gamma``,
+~30 s of CPU), calling the block solver's kernels (``compiled._evaluate_and_factorize``, ``_solve``, ``_gamma``,
 ``_constraint_values``, ``_rotations``) and the mass model of ``dynamics.build_mass_model`` (rod_mass=lumped:
 the reference's mass model, exactly).
 
