@@ -18,7 +18,7 @@ supplies the rest:
   the velocity solution for unit arm rates, from the same Jacobian.
 - **Accelerations at zero arm acceleration.** C_qd qddot_d = gamma - C_qi A_P with the arm rows'
   psi_ddot = 0: qddot0 = a0 + X A_P, a0 = C_qd^-1 gamma, A_P = H^-1 a0[psi] (the same factors).
-- **Reduced equations.** Projected on N (N' C_q' = 0 removes the 66 multipliers):
+- **Reduced equations.** Projected on N (C_q N = 0 removes the 63 rows' multipliers; tau is applied):
   M_r alpha = tau - h_r, M_r = N' M N, h_r = -N' r0, r0 = Q_e + Q_v - M qddot0 (``dynamics``' Newton-Euler
   form, evaluated by virtual power here: N' r = sum over bodies v_c,k . F + w_k . N_b, with F and N_b the
   body's applied-minus-inertia force and moment about its centre of mass, v_c,k and w_k its velocity and
