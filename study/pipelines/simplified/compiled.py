@@ -1,5 +1,5 @@
 """``solver=block``: the exact solver of the simplified model (``solver.solve_trajectory`` under ``lu``),
-compiled with numba and with linear algebra that follows the block structure of C_qd (issue 14).
+compiled with numba and with linear algebra that follows the block structure of C_qd.
 
 What it computes is what ``solve_trajectory(..., solver="lu", position="newton")`` computes, sample by
 sample with the same rules and the same ``Options``: the predictor q_k = q_(k-1) + dt qdot_(k-1) with the
@@ -9,7 +9,7 @@ factorization, renewed when a step is not ``min_contraction`` times shorter or a
 below ``tol_step``; the residual re-checked at the accepted q), one factorization at the converged q, the
 velocity solve C_qd qdot_d = -C_qi v, and, with the same factors (no new factorization), the acceleration
 solve C_qd qddot_d = gamma - C_qi a_P. The whole loop over the samples is one compiled call: the time
-per sample is arithmetic, not the interpreter (issue 14 measured ~94 % of the numpy evaluation's time as
+per sample is arithmetic, not the interpreter (measured: ~94 % of the numpy evaluation's time as
 per-call overhead).
 
 Second implementation of C and C_q. Only the geometry is taken from ``model.Model`` (which rows join which

@@ -1,4 +1,4 @@
-"""The simplified model with masses (issue 12): M qddot + C_q^T lambda = Q_e + Q_v in the 66 absolute
+"""The simplified model with masses: M qddot + C_q^T lambda = Q_e + Q_v in the 66 absolute
 coordinates, the driving multipliers, and the actuator torques of the arms.
 
 Inverse dynamics on the kinematic solution: q, qdot, qddot come from ``study.pipelines.simplified.solver`` (positions by

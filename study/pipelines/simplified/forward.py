@@ -71,7 +71,7 @@ from study.pipelines.spec import Accuracy
 #: Unit roundoff of IEEE double.
 EPS = float(np.finfo(float).eps)
 
-#: What ``ok`` promises in mode=forward (the issue's figure for this model; measured in README.md).
+#: What ``ok`` promises in mode=forward (the figure this model is held to; measured in README.md).
 FORWARD_ACCURACY = Accuracy(abs_theta=1e-8, rel_omega=1e-7, rel_alpha=1e-6)
 
 # Kernel status codes (0: fine)

@@ -179,7 +179,7 @@ class Model:
     row_categories : tuple of str, length 66
         Category of every row of C, driving rows included.
     jacobian : str
-        ``exact`` (default) or ``heading-sign``: a diagnostic Jacobian with the sign error of issue 10.
+        ``exact`` (default) or ``heading-sign``: a diagnostic Jacobian with a flipped sign in its heading column (the candidate root cause).
         The point-constraint Jacobian of a body is -A u~ G (Shabana, *Computational Dynamics*, sec. 2.6),
         G the 3-1-3 matrix that maps the angle rates to the body-frame angular velocity; its heading
         column is (sin(theta) sin(psi), sin(theta) cos(psi), cos(theta)). ``heading-sign`` writes

@@ -351,8 +351,8 @@ def _accuracy(variant: dict) -> Accuracy | None:
         from study.pipelines.simplified.forward import FORWARD_ACCURACY
 
         return FORWARD_ACCURACY
-    # issues 3 and 11, what its status checks (Options.abs_* and rel_tau): the Newton tolerance 1e-11 gives ~5e-11
-    # issue 12: the torques within rel_tau of each chain's peak with the rods lumped (exact for this
+    # what its status checks (Options.abs_* and rel_tau): the Newton tolerance 1e-11 gives ~5e-11
+    # the torques within rel_tau of each chain's peak with the rods lumped (exact for this
     # mass model); rod_mass=ignored is the simplification the study measures, it states no torque accuracy
     o = Options()
     rel_tau = o.rel_tau if variant["rod_mass"] == "lumped" else None

@@ -3,7 +3,7 @@ velocities from C_qd qdot_d = -C_qi qdot_i (paper section 7), with LU or rank-re
 
 Per sample k (``position="newton"``):
 
-1. predictor q = q_{k-1} + dt qdot_{k-1} (the issue's start value; its error is O(dt^2)), with the
+1. predictor q = q_{k-1} + dt qdot_{k-1} (the paper's start value; its error is O(dt^2)), with the
    independent coordinates set to the driving values, q_i = P(t_k) (C_in solved exactly);
 2. modified Newton on the 63 non-driving rows in the 63 dependent coordinates, reusing the previous
    sample's factorization of C_qd: since the predictor is O(dt^2) accurate and C_qd changes by O(dt)
@@ -72,7 +72,7 @@ class Options:
         Newton converged when max |C| over the 63 non-driving rows is below this (m for the point rows,
         rad for angle rows; dot-product rows are dimensionless). 1e-11: a position error of 1e-11 m on
         arms of 0.37 m is a few 1e-11 rad in theta (measured: at most 5.5e-11 rad and 1.5e-10 rad/s on
-        32 paths), 20 x inside the issue's 1e-9 rad; 1e-12 costs a third Newton step on most samples.
+        32 paths), 20 x inside the stated 1e-9 rad; 1e-12 costs a third Newton step on most samples.
     tol_estimate : float
         Newton also stops when the contraction estimate of the remaining coordinate error,
         rho / (1 - rho) |dq| with rho the ratio of successive steps, is below this (m or rad); the residual
@@ -92,7 +92,7 @@ class Options:
         its least-squares value while the steps still shrink).
     max_cond : float
         LU refuses a C_qd whose 1-norm condition estimate exceeds this: beyond 1e12 fewer than 4 of the 16
-        digits survive the solve, and the issue's 1e-8 rad/s cannot be met.
+        digits survive the solve, and the stated 1e-8 rad/s cannot be met.
     rank_rtol : float
         Singular values below rank_rtol * s_max count as zero (lstsq, and the rank reported on refusal;
         linsolve applies it to the pivots of U);
@@ -104,7 +104,7 @@ class Options:
         inconsistent.
     abs_theta, abs_omega, abs_alpha : float
         The accuracy an ``ok`` status promises for the arm angles (rad), rates (rad/s) and accelerations
-        (rad/s^2) of the default variant (issues 3 and 11: 1e-9, 1e-8, 1e-7). The pipeline's status is
+        (rad/s^2) of the default variant (1e-9, 1e-8, 1e-7). The pipeline's status is
         ``ill-conditioned`` where the predicted error times ``estimate_safety`` exceeds one of them.
     estimate_safety : float
         Margin on the first-order error estimate (an estimate, not a bound). 2: the estimate agreed with
@@ -113,7 +113,7 @@ class Options:
         accuracy / 2 (``docs/simplified-model-notes.md``).
     rel_tau : float
         The torque accuracy an ``ok`` status promises, as a fraction of each chain's peak |tau| on the
-        path (issue 12: 1e-6; ``study.pipelines.simplified.dynamics``); ``ill-conditioned`` where estimate_safety times the
+        path (1e-6; ``study.pipelines.simplified.dynamics``); ``ill-conditioned`` where estimate_safety times the
         predicted torque error exceeds it.
     """
 
@@ -187,7 +187,7 @@ class CODFactor:
     *Matrix Computations*, sec. 5.5.2): QR with column pivoting, C_qd P = Q R (LAPACK dgeqp3), numerical rank
     r from |R_kk| > rank_rtol |R_00|, then the QR of the r x n trapezoid's transpose, R_r^T = Q2 R2, so
     that x = P Q2 R2^-T Q_r^T b is the minimum-norm least-squares solution. Two QRs cost about a third of an
-    SVD at this size, and Gauss-Newton renews the factorization at every step (issue 14).
+    SVD at this size, and Gauss-Newton renews the factorization at every step.
 
     ``cond`` and ``rank`` are the SVD's (the recorded diagnostics, as before): computed once, on first use
     (the solver reads them once per sample, at the final factorization).

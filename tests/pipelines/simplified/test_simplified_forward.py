@@ -21,7 +21,7 @@ FORWARD = {"mode": "forward"}
 
 
 def cycloidal_line(robot):
-    """The issue's 0.3 s cycloidal line."""
+    """The 0.3 s cycloidal line of the forward-dynamics figures."""
     return line(robot, law="cycloidal", plan=math.radians(117), elevation=math.radians(20), distance=0.2,
                 duration=0.3)
 
@@ -102,7 +102,7 @@ def test_forward_under_reference_torques_reproduces_the_motion(robot, make):
     assert result.status == "ok", result.message
     assert result.tau is None and "tau_input" in result.extra  # the torques are its input, not a result
     accuracy = get_spec("simplified").stated_accuracy(result.variant)
-    # the issue's figures for this model: 1e-8 rad, 1e-7 of the peak rate (measured at the default 2.5e-4 s:
+    # the figures this model is held to: 1e-8 rad, 1e-7 of the peak rate (measured at the default 2.5e-4 s:
     # 4.6e-10 rad, 8.8e-10 of peak on the cycle; 2.6e-13 rad on the line)
     assert (accuracy.abs_theta, accuracy.rel_omega) == (1e-8, 1e-7)
     for against in (reference, reference_forward):
