@@ -1,5 +1,5 @@
 """The command-line face of the study: ``delta-study run | describe | pipelines | bench | table | sweep | paper
-| convergence | report | html | stale | regress | baseline | control | size``.
+| convergence | report | html | stale | regress | baseline | control | size | design``.
 
 Degrees exist only here (plan and elevation angles); everything handed to the package is SI. Every
 error is one line on stderr (``error: ...``) and a non-zero exit; output files are written atomically.
@@ -210,7 +210,47 @@ def build_parser() -> argparse.ArgumentParser:
     _add_path_args(size)
     size.add_argument("--no-fastest", action="store_true", help="skip the fastest-cycle search ([motors])")
     size.add_argument("--out", default=None, help="output CSV of the demands per model and chain")
+
+    # the design and control study (study.experiments.design_study), choices from study.experiments.design
+    design = sub.add_parser("design", help="sizing, mass sweep and closed-loop tracking over the cycle (results/design)")
+    design.add_argument("--out", default=None, help="output folder (default results/design)")
+    design.add_argument("--factors", default=None, metavar="F[,F...]", help="scales of each mass of [inertia]")
+    design.add_argument("--payload-fractions", default=None, metavar="F[,F...]",
+                        help="payloads as fractions of the rated payload")
+    design.add_argument("--tracking-model", action="append", default=None, metavar="NAME[:KEY=VALUE]",
+                        help="controller model(s) of the tracking table (default: every one of the study)")
     return parser
+
+
+def _floats(flag: str, text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise StudyError(f"{flag} must be numbers separated by commas, got {text!r}") from None
+
+
+def cmd_design(args) -> int:
+    from study.experiments.design_study import DesignOptions, write_design
+    from study.paths import DesignDir, ResultsDir
+
+    given = {}
+    if args.factors is not None:
+        given["factors"] = _floats("--factors", args.factors)
+    if args.payload_fractions is not None:
+        given["payload_fractions"] = _floats("--payload-fractions", args.payload_fractions)
+    if args.tracking_model:
+        given["tracking_models"] = tuple(args.tracking_model)
+    folder = DesignDir(args.out) if args.out else ResultsDir().design
+    result = write_design(folder.root, DesignOptions(**given))
+    cpu = result.cpu_seconds
+    print(f"design: sizing {len(result.sizing)} rows, mass sweep {len(result.sensitivity)}, tracking "
+          f"{len(result.tracking)} -> {folder.root} ({sum(cpu.values()):.1f} s CPU: "
+          + ", ".join(f"{k} {v:.1f}" for k, v in cpu.items()) + ")")
+    not_ok = result.tracking[result.tracking["status"] != "ok"]
+    for row in not_ok.itertuples():
+        print(f"warning: design: {row.plant} / {row.model} / masses {row.masses}: {row.status}: {row.message}",
+              file=sys.stderr)
+    return 0
 
 
 def cmd_size(args) -> int:
@@ -606,7 +646,7 @@ COMMANDS = {"run": cmd_run, "describe": cmd_describe, "pipelines": cmd_pipelines
             "simulate": cmd_simulate, "maps": cmd_maps, "bench": cmd_bench,
             "table": cmd_table, "sweep": cmd_sweep, "paper": cmd_paper, "convergence": cmd_convergence,
             "report": cmd_report, "html": cmd_html, "stale": cmd_stale, "regress": cmd_regress, "baseline": cmd_baseline,
-            "control": cmd_control, "size": cmd_size}
+            "control": cmd_control, "size": cmd_size, "design": cmd_design}
 
 
 EXIT_INTERNAL = 3  # a bug of ours, not the user's input

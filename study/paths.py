@@ -97,6 +97,18 @@ class MapsDir(_Folder):
     manifest = property(lambda self: self.root / "manifest.json")
 
 
+@dataclass(frozen=True)
+class DesignDir(_Folder):
+    """``delta-study design``: motor sizing, the mass sweep and the closed-loop tracking over the cycle."""
+
+    root: Path
+
+    sizing = property(lambda self: self.root / "sizing.csv")
+    sensitivity = property(lambda self: self.root / "sensitivity.csv")
+    tracking = property(lambda self: self.root / "tracking.csv")
+    manifest = property(lambda self: self.root / "manifest.json")
+
+
 def maps_dir(results: Path, name: str) -> MapsDir:
     """Where the maps of robot ``name`` (a name from ``models/``) go under the results folder."""
     return MapsDir(Path(results) / "maps" / name)
@@ -117,6 +129,8 @@ class ResultsDir(_Folder):
     maps = property(lambda self: self.root / "maps")
     #: every model's torque and tracking errors over the masses of [inertia] (study.experiments.sizing)
     mass_sensitivity = property(lambda self: self.root / "mass_sensitivity.csv")
+    #: the design and control study (study.experiments.design_study)
+    design = property(lambda self: DesignDir(self.root / "design"))
 
 
 @dataclass(frozen=True)

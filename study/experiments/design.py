@@ -190,3 +190,42 @@ CANDIDATE_NEWTON = "simplified:jacobian=heading-sign,solver=lu"
 #: The study choices counted in Table 1.
 TABLE1_CHOICES = ("simplified", "simplified:orientation=euler313,solver=lstsq", "exudyn", "exudyn:rods=false",
                   "mujoco")
+
+#: The design and control study (``delta-study design``: ``study.experiments.design_study``, results/design/):
+#: what each torque model says the motors must give over the pick-and-place cycle (``CYCLE_PATH``), how that
+#: moves with the masses of ``[inertia]``, and how a computed-torque controller built on each model tracks
+#: the cycle. Robots of the sizing and of the mass sweep: the D3S-800 (every mass assumed) and the RL5-1450
+#: (masses from its public data set).
+DESIGN_ROBOTS = ("d3s800", "rl5_1450")
+#: The torque models sized against the reference (labels of ``study.experiments.sizing.MODELS``; the
+#: reference first).
+DESIGN_SIZING_MODELS = ("reference", "simplified:rod_mass=lumped", "simplified:rod_mass=ignored",
+                        "lumped-mass:split=half", "lumped-mass:split=two-thirds")
+#: Each mass of ``[inertia]`` scaled by each factor, one at a time (the nominal robot is the 1x row).
+DESIGN_MASS_FACTORS = (0.5, 2.0)
+#: Payloads as fractions of the robot's rated payload (``sizing.RATED_PAYLOAD``; 0 is the nominal row).
+DESIGN_PAYLOAD_FRACTIONS = (0.5, 1.0)
+#: Controller models whose computed-torque tracking (masses right) is measured over the mass sweep, per
+#: robot. Cut to keep the step within a minute of CPU: each closed-loop run of the cycle costs 0.6 to 3 s,
+#: and the sweep has 13 robots-with-masses on the D3S-800. The lumped-mass model is the industry's
+#: computed-torque model and the cheapest to run; the simplified model with rods lumped is the reference's
+#: mass model (its tracking is the reference's, measured in the tracking table), with rods ignored it is
+#: measured at the nominal masses only. The RL5-1450 carries torque errors only.
+DESIGN_SENSITIVITY_TRACKING = {"d3s800": ("lumped-mass:split=half",), "rl5_1450": ()}
+#: The robot whose control is studied: the paper's.
+DESIGN_TRACKING_ROBOT = "d3s800"
+#: Controller models of the tracking table (``study.experiments.control.MODELS``): the exact model, the
+#: simplified model both ways, the lumped-mass model both ways and PD only. Gravity compensation alone is
+#: left out (cost): it tracked the cycle like PD only (5.24 against 5.25 mm max, both plants, in a full run).
+DESIGN_TRACKING_MODELS = ("reference", "simplified:rod_mass=lumped", "simplified:rod_mass=ignored",
+                          "lumped-mass:split=half", "lumped-mass:split=two-thirds", "none")
+#: Plants of the tracking table: the reference forward dynamics and Pinocchio's constrained dynamics.
+DESIGN_PLANTS = ("reference", "pinocchio")
+#: The controller's masses off: every mass of ``[inertia]`` raised by this fraction in the controller's
+#: robot (the plant keeps the robot file's masses).
+DESIGN_MASS_ERROR = 0.2
+#: The control law of the tracking table (at ``control.ControlOptions``' default bandwidth and rate).
+DESIGN_LAW = "computed-torque"
+#: The pick and place points of the cycle: the ends of its segments 3 and 6 (1-based), the two moves down
+#: that end at rest on the place point (across) and on the pick point (home).
+PICK_PLACE_SEGMENTS = (3, 6)
