@@ -286,3 +286,33 @@ class DesignData:
                 raise StudyError(f"{path} is not the table its manifest vouches for (SHA-256): rerun delta-study design")
         read = lambda p: pd.read_csv(p, keep_default_na=False, na_values=[""])  # noqa: E731 (empty messages stay '')
         return cls(read(folder.sizing), read(folder.sensitivity), read(folder.tracking), manifest)
+
+
+#: A torque error within this fraction of the reference's figure is no error: the simplified model's stated
+#: torque accuracy (1e-6 of the chain's peak, its ``Options.rel_tau``); its measured errors are ~1e-12.
+EXACT_REL = 1e-6
+#: The side of a signed error range: ``exact`` (within EXACT_REL), ``over`` (never below: a motor chosen
+#: with it is conservative), ``under`` (never above: it is not), ``both``.
+SIDES = ("exact", "over", "under", "both")
+
+
+def side(lo: float, hi: float) -> str:
+    """The side (``SIDES``) of the signed relative errors in [lo, hi]."""
+    if max(abs(lo), abs(hi)) <= EXACT_REL:
+        return "exact"
+    if lo >= -EXACT_REL:
+        return "over"
+    if hi <= EXACT_REL:
+        return "under"
+    return "both"
+
+
+def error_ranges(sensitivity: pd.DataFrame) -> pd.DataFrame:
+    """Per robot and model (the reference left out), the range over the mass sweep and the chains of the
+    signed peak and RMS torque errors and of the tracking errors (``sizing.sensitivity_ranges``), with the
+    side of each torque error (``peak_side``, ``rms_side``)."""
+    ranges = sizing.sensitivity_ranges(sensitivity[sensitivity["model"] != "reference"])
+    for key in ("peak", "rms"):
+        ranges[f"{key}_side"] = [side(lo, hi) for lo, hi in zip(ranges[f"{key}_tau_error_min"],
+                                                                 ranges[f"{key}_tau_error_max"])]
+    return ranges

@@ -12,6 +12,8 @@ FIGURES = ("fig1_robot", "fig2_arm_rates", "fig3_platform_rates", "fig4_sparsity
            "fig6_cost", "fig7_convergence", "fig8_elevations", "fig9_workspace", "fig10_cycle_kinematics",
            "fig11_alpha_deviation", "fig12_cycle_torques", "fig13_torque_errors", "fig14_deviation_map",
            "anim_cycle")
+#: the design and control study (results/design: delta-study design)
+FIGURES = (*FIGURES, "fig15_mass_sensitivity", "fig16_tracking")
 
 
 def make_all(results: Path, out: Path) -> dict:
