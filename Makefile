@@ -40,11 +40,13 @@ sweep: setup
 maps: setup
 	$(CLI) maps --robot d3s800 --robot rl5_1450 --jobs $(JOBS)
 
-# The whole study: sweep, paper-path data, maps, dt convergence, one bench run, figures, report, HTML page.
+# The whole study: sweep, paper-path data, maps, dt convergence, one bench run, the design and control data
+# (~60 s of CPU), figures, report, HTML page.
 report: sweep maps
 	$(CLI) paper
 	$(CLI) convergence
 	$(CLI) bench --out results/bench.json
+	$(CLI) design
 	$(CLI) report
 	$(CLI) html
 
@@ -73,4 +75,5 @@ baseline: setup
 clean:
 	rm -rf results/sweep results/paper results/maps results/convergence results/regress results/bench.json report/figures/*.svg \
 		report/index.html .pytest_cache
+	rm -rf results/design
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +
