@@ -40,8 +40,7 @@ sweep: setup
 maps: setup
 	$(CLI) maps --robot d3s800 --robot rl5_1450 --jobs $(JOBS)
 
-# The whole study: sweep, paper-path data, maps, dt convergence, one bench run, the design and control data
-# (~60 s of CPU), figures, report, HTML page.
+# The whole study: sweep, paper-path data, maps, dt convergence, one bench run, figures, report, HTML page.
 report: sweep maps
 	$(CLI) paper
 	$(CLI) convergence
