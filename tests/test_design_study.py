@@ -162,7 +162,7 @@ def test_answer_lines_quote_the_tables(small):
     s = data.sensitivity[data.sensitivity.model == "simplified:rod_mass=ignored"]
     lo, hi = 100 * s.peak_tau_error.min(), 100 * s.peak_tau_error.max()
     assert f"peak torque by {lo:+.3g} to {hi:+.3g} %" in sizing_line
-    assert "`simplified:rod_mass=ignored` misstates" in sizing_line and "not conservative" in sizing_line
+    assert "`simplified rod_mass=ignored` misstates" in sizing_line and "not conservative" in sizing_line
     # the control line: the simplified model with masses off, and the exact model, in mm from the table
     t = data.tracking.set_index(["model", "masses"])
     for model in ("simplified:rod_mass=ignored", "reference"):
@@ -200,7 +200,7 @@ def test_figures(small, tmp_path):
         assert module.table(made) == made["table"].to_dict("records")
     # Figure 16's table: the reference plant's numbers, in mm
     made = fig16_tracking.make(results, tmp_path)
-    row = made["table"].set_index("model").loc["none"]
+    row = made["table"].set_index("model").loc["none (PD only)"]
     t = data.tracking.set_index(["model", "masses"])
     assert math.isclose(row["max, masses right (mm)"], 1e3 * t.loc[("none", MASSES_RIGHT)].max_position_error)
 

@@ -147,6 +147,14 @@ class DesignOptions:
         return out
 
 
+def display(model: str) -> str:
+    """A model as the report names it, ``pipeline key=value`` (``simplified:rod_mass=ignored`` ->
+    ``simplified rod_mass=ignored``); ``none`` is ``none (PD only)``."""
+    if model == "none":
+        return "none (PD only)"
+    return model.replace(":", " ").replace(",", " ")
+
+
 def _sizing_models(labels) -> tuple:
     return tuple(m for label in labels for m in sizing.MODELS if m[0] == label)
 

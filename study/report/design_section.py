@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 
 from study.experiments.design import STATED_MODEL
-from study.experiments.design_study import (EXACT_REL, MASSES_OFF, MASSES_RIGHT, DesignData, error_ranges,
-                                            side)
+from study.experiments.design_study import (EXACT_REL, MASSES_OFF, MASSES_RIGHT, DesignData, display,
+                                            error_ranges, side)
 
 #: The figures of the section, by module name.
 FIGURE_NAMES = ("fig15_mass_sensitivity", "fig16_tracking")
@@ -70,13 +70,13 @@ def answer(results: Path) -> list[str]:
         wrong = [r for r in group.itertuples() if r.robot not in exact]
         verdict = _verdict([*group["peak_side"], *group["rms_side"]])
         if not wrong:
-            parts.append(f"`{model}` states the peak and RMS torques to within {100 * EXACT_REL:g} % on {', '.join(exact)}: {verdict}")
+            parts.append(f"`{display(model)}` states the peak and RMS torques to within {100 * EXACT_REL:g} % on {', '.join(exact)}: {verdict}")
             continue
         text = "; ".join(f"the peak torque by {_pct(r.peak_tau_error_min, r.peak_tau_error_max)}, RMS by "
                          f"{_pct(r.rms_tau_error_min, r.rms_tau_error_max)} on {r.robot}" for r in wrong)
         if exact:
             text += f" (exact on {', '.join(exact)})"
-        parts.append(f"`{model}` misstates {text}: {verdict}")
+        parts.append(f"`{display(model)}` misstates {text}: {verdict}")
     sizing_line = (f"- **Actuator selection:** over the {duration:g} s pick-and-place cycle and the mass sweep "
                    f"({_sweep_words(d)}), " + "; ".join(parts) + ". Signed errors against the exact model (virtual "
                    "power on the closed form); they hold for rigid links and frictionless joints, within the "
@@ -92,10 +92,10 @@ def answer(results: Path) -> list[str]:
     stated = [m for m in models if m.split(":")[0] == STATED_MODEL]
     lead, rest = (stated[0], [m for m in models if m != stated[0]]) if stated else (models[0], models[1:])
     lead_off = ref.loc[(lead, MASSES_OFF)]
-    others = "; ".join(f"`{m}` {_mm(ref.loc[(m, MASSES_OFF), 'max_position_error'])} "
+    others = "; ".join(f"`{display(m)}` {_mm(ref.loc[(m, MASSES_OFF), 'max_position_error'])} "
                        f"({_mm(ref.loc[(m, MASSES_OFF), 'pick_place_error'])})" for m in rest)
     plants = _plant_agreement(t, first)
-    control_line = (f"- **Control:** computed-torque control with `{lead}` tracks the {duration:g} s cycle of the "
+    control_line = (f"- **Control:** computed-torque control with `{display(lead)}` tracks the {duration:g} s cycle of the "
                     f"{c['tracking_robot']} to {_mm(lead_off.max_position_error)} max, "
                     f"{_mm(lead_off.pick_place_error)} at the pick and place points, against "
                     f"{_mm(exact_off.max_position_error)} ({_mm(exact_off.pick_place_error)}) with the exact model, "
@@ -134,7 +134,7 @@ def _sizing_frame(sizing: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (robot, model), g in sizing.groupby(["robot", "model"], sort=False):
         g = g.sort_values("chain")
-        rows.append({"robot": robot, "model": model, "peak τ (N m)": _chains(g.peak_tau),
+        rows.append({"robot": robot, "model": display(model), "peak τ (N m)": _chains(g.peak_tau),
                      "peak error (%)": _chains(100 * g.peak_tau_error), "RMS τ (N m)": _chains(g.rms_tau),
                      "RMS error (%)": _chains(100 * g.rms_tau_error),
                      "peak speed (rad/s)": _chains(g.peak_speed), "peak power (W)": _chains(g.peak_power),
@@ -145,7 +145,7 @@ def _sizing_frame(sizing: pd.DataFrame) -> pd.DataFrame:
 def _ranges_frame(d: DesignData) -> pd.DataFrame:
     ranges = error_ranges(d.sensitivity)
     return pd.DataFrame({
-        "robot": ranges["robot"], "model": ranges["model"],
+        "robot": ranges["robot"], "model": [display(m) for m in ranges["model"]],
         "peak error": [_pct(a, b) for a, b in zip(ranges.peak_tau_error_min, ranges.peak_tau_error_max)],
         "RMS error": [_pct(a, b) for a, b in zip(ranges.rms_tau_error_min, ranges.rms_tau_error_max)],
         "for a motor": [_verdict([p, r]) for p, r in zip(ranges.peak_side, ranges.rms_side)],
@@ -160,7 +160,7 @@ def _tracking_frame(d: DesignData) -> pd.DataFrame:
     other = t[t["plant"] != first].set_index(["model", "masses"])
     rows = []
     for r in ref.itertuples():
-        row = {"model": r.model, "controller's masses": "right" if r.masses == MASSES_RIGHT else
+        row = {"model": display(r.model), "controller's masses": "right" if r.masses == MASSES_RIGHT else
                f"{100 * r.mass_error:+g} %", "max": _mm(r.max_position_error), "RMS": _mm(r.rms_position_error),
                "pick and place": _mm(r.pick_place_error), "max arm angle (mrad)": f"{1e3 * r.max_angle_error:.3g}",
                "peak τ (N m)": f"{r.peak_tau:.4g}"}
@@ -210,14 +210,14 @@ def section(results: Path, figures: dict) -> list[str]:
     tracked = {robot: models for robot, models in c["sensitivity_tracking"].items() if models}
     ran = (f"`delta-study design` ran the {c['path']['duration']:g} s pick-and-place cycle "
            f"({c['path']['law']}, plan {c['path']['plan']:g} deg) through every torque model "
-           f"({', '.join(f'`{m}`' for m in c['sizing_models'])}) on {', '.join(c['robots'])}; the mass sweep "
+           f"({', '.join(f'`{display(m)}`' for m in c['sizing_models'])}) on {', '.join(c['robots'])}; the mass sweep "
            f"({_sweep_words(d)}, one mass at a time); and computed-torque control of the cycle on "
            f"{c['tracking_robot']} at {loop['bandwidth']:g} Hz bandwidth, damping {loop['damping']:g}, "
            f"{loop['rate']:g} Hz with a zero-order hold, each controller model "
-           f"({', '.join(f'`{m}`' for m in c['tracking_models'])}) on the {' and '.join(c['plants'])} plants, "
+           f"({', '.join(f'`{display(m)}`' for m in c['tracking_models'])}) on the {' and '.join(c['plants'])} plants, "
            f"its masses right and with every mass of [inertia] {100 * c['mass_error']:+g} % in the controller. "
            f"Tracking over the mass sweep (controller on the plant's own masses): "
-           + (", ".join(f"{', '.join(f'`{m}`' for m in ms)} on {robot}" for robot, ms in tracked.items()) or "none")
+           + (", ".join(f"{', '.join(f'`{display(m)}`' for m in ms)} on {robot}" for robot, ms in tracked.items()) or "none")
            + f", cut to keep the step within a minute of CPU ({sum(cpu.values()):.0f} s: "
            + ", ".join(f"{k} {v:.0f} s" for k, v in cpu.items()) + ").")
     masses = _masses_frame(d)
@@ -237,5 +237,5 @@ def section(results: Path, figures: dict) -> list[str]:
     not_ok = d.tracking[d.tracking["status"] != "ok"]
     if len(not_ok):
         lines += ["Runs whose status is not `ok`: " + "; ".join(
-            f"{r.plant} / `{r.model}` / masses {r.masses}: {r.status} ({r.message})" for r in not_ok.itertuples()), ""]
+            f"{r.plant} / `{display(r.model)}` / masses {r.masses}: {r.status} ({r.message})" for r in not_ok.itertuples()), ""]
     return lines

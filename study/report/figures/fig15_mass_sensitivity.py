@@ -12,11 +12,13 @@ import pandas as pd
 
 from study.report.figures.common import plt, save
 
-#: One colour per controller or torque model, the same in Figures 15 and 16 (the pipelines' own colours
-#: where the model is a pipeline's variant: simplified blue and teal, lumped-mass olive; the reference black).
-MODEL_COLOURS = {"reference": "black", "simplified:rod_mass=lumped": "tab:blue",
-                 "simplified:rod_mass=ignored": "#469990", "lumped-mass:split=half": "tab:olive",
-                 "lumped-mass:split=two-thirds": "#808000", "gravity": "#911eb4", "none": "#e6194b"}
+#: One colour and marker per controller or torque model, the same in Figures 15 and 16: the pipelines'
+#: own styles where the model is a pipeline's variant (simplified blue and teal, lumped-mass olive), the
+#: reference black, the models without inertia (controller only) purple and red.
+MODEL_STYLES = {"reference": ("black", "s"), "simplified:rod_mass=lumped": ("tab:blue", "o"),
+                "simplified:rod_mass=ignored": ("#469990", "<"), "lumped-mass:split=half": ("tab:olive", "D"),
+                "lumped-mass:split=two-thirds": ("#808000", "d"), "gravity": ("#911eb4", "^"),
+                "none": ("#e6194b", "x")}
 #: Readable names of the varied masses, in the order of the x axis.
 GROUPS = {"arm_mass": "arm mass", "arm_inertia": "arm inertia", "forearm_mass": "forearm mass",
           "rod_mass": "rod mass", "platform_mass": "platform mass", "payload": "payload"}
@@ -32,7 +34,11 @@ def percent_range(lo: float, hi: float) -> str:
 
 
 def model_colour(model: str) -> str:
-    return MODEL_COLOURS.get(model, "grey")
+    return MODEL_STYLES.get(model, ("grey", "x"))[0]
+
+
+def model_marker(model: str) -> str:
+    return MODEL_STYLES.get(model, ("grey", "x"))[1]
 
 
 def _points(frame: pd.DataFrame, rated: float) -> list[tuple[str, str, pd.DataFrame]]:
@@ -54,7 +60,7 @@ def _points(frame: pd.DataFrame, rated: float) -> list[tuple[str, str, pd.DataFr
 
 
 def make(results: Path, out: Path) -> dict:
-    from study.experiments.design_study import DesignData, error_ranges
+    from study.experiments.design_study import DesignData, display, error_ranges
     data = DesignData.load(results)
     sens = data.sensitivity
     robots = list(dict.fromkeys(sens["robot"]))
@@ -79,8 +85,9 @@ def make(results: Path, out: Path) -> dict:
                     hi = np.array([v.max() for v in values])
                     mid = 0.5 * (lo + hi)
                     x = np.array(idx) + offset
-                    ax.errorbar(x, mid, yerr=[mid - lo, hi - mid], color=model_colour(model), marker="o", ms=3,
-                                lw=1, capsize=1.5, label=model if group == points[0][0] else None)
+                    ax.errorbar(x, mid, yerr=[mid - lo, hi - mid], color=model_colour(model),
+                                marker=model_marker(model), ms=3.5, lw=1, capsize=1.5,
+                                label=display(model) if group == points[0][0] else None)
             ax.set_xticks(range(len(points)), [p[1] for p in points], fontsize=7)
             for i, (group, _, _) in enumerate(points):
                 if i and points[i - 1][0] != group:
@@ -109,7 +116,7 @@ def make(results: Path, out: Path) -> dict:
     fig.suptitle("Torque errors of each model over the mass sweep")
     ranges = error_ranges(sens)
     table = pd.DataFrame({
-        "robot": ranges["robot"], "model": ranges["model"],
+        "robot": ranges["robot"], "model": [display(m) for m in ranges["model"]],
         "peak error (%)": [percent_range(a, b) for a, b in zip(ranges["peak_tau_error_min"], ranges["peak_tau_error_max"])],
         "RMS error (%)": [percent_range(a, b) for a, b in zip(ranges["rms_tau_error_min"], ranges["rms_tau_error_max"])],
         "peak side": ranges["peak_side"], "RMS side": ranges["rms_side"],
@@ -121,7 +128,8 @@ def make(results: Path, out: Path) -> dict:
 
 
 def caption(data: dict) -> str:
-    ranges = data["ranges"]
+    from study.experiments.design_study import display
+    ranges = [{**r, "model": display(r["model"])} for r in data["ranges"]]
     under = sorted({r["model"] for r in ranges if r["peak_side"] == "under"})
     over = sorted({r["model"] for r in ranges if r["peak_side"] == "over"})
     worst = max(ranges, key=lambda r: max(abs(r["peak_tau_error_min"]), abs(r["peak_tau_error_max"])))

@@ -21,7 +21,7 @@ ALPHA = {"reference": 1.0, "pinocchio": 0.45}
 
 
 def make(results: Path, out: Path) -> dict:
-    from study.experiments.design_study import MASSES_OFF, MASSES_RIGHT, DesignData
+    from study.experiments.design_study import MASSES_OFF, MASSES_RIGHT, DesignData, display
     data = DesignData.load(results)
     track = data.tracking
     error = float(data.manifest["choices"]["mass_error"])
@@ -43,7 +43,7 @@ def make(results: Path, out: Path) -> dict:
         ax.set_yscale("log")
         low = 1e3 * float(track[key].min())
         ax.set_ylim(0.5 * low, None)  # every bar visibly above the axis on the log scale
-        ax.set_xticks(range(len(models)), [{"none": "none\n(PD only)"}.get(m, m.replace(":", "\n")) for m in models],
+        ax.set_xticks(range(len(models)), [display(m).replace(" ", "\n", 1) for m in models],
                       fontsize=7, rotation=25, ha="right", rotation_mode="anchor")
         for tick, model in zip(ax.get_xticklabels(), models):
             tick.set_color(model_colour(model))
@@ -61,7 +61,7 @@ def make(results: Path, out: Path) -> dict:
     rows, spread = [], {}
     for model in models:
         ref = track[(track["model"] == model) & (track["plant"] == plants[0])].set_index("masses")
-        row = {"model": model}
+        row = {"model": display(model)}
         for masses, label in ((MASSES_RIGHT, "masses right"), (MASSES_OFF, off_label)):
             if masses in ref.index:
                 row[f"max, {label} (mm)"] = 1e3 * float(ref.loc[masses, "max_position_error"])
