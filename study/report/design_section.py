@@ -95,6 +95,10 @@ def answer(results: Path) -> list[str]:
     others = "; ".join(f"`{display(m)}` {_mm(ref.loc[(m, MASSES_OFF), 'max_position_error'])} "
                        f"({_mm(ref.loc[(m, MASSES_OFF), 'pick_place_error'])})" for m in rest)
     plants = _plant_agreement(t, first)
+    closer = [m for m, under in _closer_than_exact(d) if under]
+    if closer:
+        others += (f" ({', '.join(f'`{display(m)}`' for m in closer)} below the exact model only because its "
+                   "under-estimated torques offset part of the error of the masses)")
     control_line = (f"- **Control:** computed-torque control with `{display(lead)}` tracks the {duration:g} s cycle of the "
                     f"{c['tracking_robot']} to {_mm(lead_off.max_position_error)} max, "
                     f"{_mm(lead_off.pick_place_error)} at the pick and place points, against "
@@ -172,6 +176,34 @@ def _tracking_frame(d: DesignData) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _closer_than_exact(d: DesignData) -> list[tuple[str, bool]]:
+    """(model, under) for each model that tracks closer than the exact model with the masses off; under:
+    its sizing torques are under-estimated on every chain of the tracking robot (its own error then offsets
+    part of the controller's heavier masses)."""
+    c = d.manifest["choices"]
+    t = d.tracking[d.tracking["plant"] == c["plants"][0]].set_index(["model", "masses"])
+    if ("reference", MASSES_OFF) not in t.index:
+        return []
+    exact = t.loc[("reference", MASSES_OFF), "max_position_error"]
+    sized = d.sizing[d.sizing["robot"] == c["tracking_robot"]].groupby("model")["peak_tau_error"].max()
+    return [(model, bool(model in sized.index and sized[model] < 0)) for (model, masses), row in t.iterrows()
+            if masses == MASSES_OFF and model != "reference" and row.max_position_error < exact]
+
+
+def _cancellation_lines(d: DesignData) -> list[str]:
+    """A model that tracks closer than the exact model with the masses off, said for what it is."""
+    c = d.manifest["choices"]
+    t = d.tracking[d.tracking["plant"] == c["plants"][0]].set_index(["model", "masses"])
+    exact = t.loc[("reference", MASSES_OFF), "max_position_error"] if ("reference", MASSES_OFF) in t.index else None
+    lines = []
+    for model, under in _closer_than_exact(d):
+        why = (" Its torques are under-estimated (the sizing table), which offsets part of the controller's "
+               f"{100 * c['mass_error']:+g} %: two errors cancelling, not an accuracy of the model." if under else "")
+        lines += [f"With the masses off, `{display(model)}` tracks closer than the exact model "
+                  f"({_mm(t.loc[(model, MASSES_OFF), 'max_position_error'])} against {_mm(exact)}).{why}", ""]
+    return lines
+
+
 def _masses_frame(d: DesignData) -> pd.DataFrame:
     from study.experiments.control import MASS_KEYS
     rows = []
@@ -230,7 +262,7 @@ def section(results: Path, figures: dict) -> list[str]:
              _table(_ranges_frame(d)), "",
              f"Tracking of the cycle on {c['tracking_robot']}, |P - P_d| on the {c['plants'][0]} plant (the other "
              f"plants' max errors relative to it; figure {_figure_words(figures, FIGURE_NAMES[1])}):", "",
-             _table(_tracking_frame(d)), "",
+             _table(_tracking_frame(d)), "", *_cancellation_lines(d),
              f"The nominal masses (kg; arm_inertia kg m^2), as the robot files give them ({_assumed_words(masses)}; "
              "models/README.md traces each): the conclusions above are ranges over the sweep around them, not "
              "statements for one guess.", "", _table(masses), ""]
