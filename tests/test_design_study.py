@@ -210,7 +210,7 @@ def test_figures(small, tmp_path):
     ({"sizing_models": ("reference", "magic")}, VariantError), ({"factors": (-0.5,)}, ParameterError),
     ({"factors": (float("nan"),)}, ParameterError), ({"payload_fractions": (0.0,)}, ParameterError),
     ({"plants": ("mujoco-x",)}, VariantError), ({"mass_error": -1.0}, ParameterError),
-    ({"robots": ("no_such_robot",)}, StudyError),
+    ({"robots": ("no_such_robot",)}, StudyError), ({"tracking_models": ("none",)}, ParameterError),
 ])
 def test_bad_options_one_line(given, error):
     with pytest.raises(error) as info:

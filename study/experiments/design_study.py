@@ -124,6 +124,9 @@ class DesignOptions:
         object.__setattr__(self, "payload_fractions", _factors("payload fractions", self.payload_fractions))
         for model in (*self.tracking_models, *(m for ms in self.sensitivity_tracking.values() for m in ms)):
             control.parse_model(model)  # VariantError naming it
+        if "reference" not in self.tracking_models:
+            raise ParameterError("tracking models must include the reference (the exact model the others are "
+                                 f"compared with), got {', '.join(self.tracking_models) or 'none'}")
         for plant in self.plants:
             if plant not in control.PLANTS:
                 raise VariantError(f"unknown plant {plant!r}; known: {', '.join(control.PLANTS)}")

@@ -90,7 +90,8 @@ def answer(results: Path) -> list[str]:
     loop = c["loop"]
     models = [m for m in dict.fromkeys(t["model"]) if m != "reference"]
     stated = [m for m in models if m.split(":")[0] == STATED_MODEL]
-    lead, rest = (stated[0], [m for m in models if m != stated[0]]) if stated else (models[0], models[1:])
+    lead = stated[0] if stated else (models[0] if models else "reference")
+    rest = [m for m in models if m != lead]
     lead_off = ref.loc[(lead, MASSES_OFF)]
     others = "; ".join(f"`{display(m)}` {_mm(ref.loc[(m, MASSES_OFF), 'max_position_error'])} "
                        f"({_mm(ref.loc[(m, MASSES_OFF), 'pick_place_error'])})" for m in rest)
@@ -104,8 +105,8 @@ def answer(results: Path) -> list[str]:
                     f"{_mm(lead_off.pick_place_error)} at the pick and place points, against "
                     f"{_mm(exact_off.max_position_error)} ({_mm(exact_off.pick_place_error)}) with the exact model, "
                     f"with every mass of [inertia] off by {100 * c['mass_error']:+g} % in the controller; "
-                    f"max (pick and place) with the other models: {others}. With the masses right the exact model "
-                    f"tracks to {_mm(exact_right.max_position_error)} ({_mm(exact_right.pick_place_error)}), the "
+                    f"max (pick and place) with the other models: {others or 'none run'}. With the masses right the exact "
+                    f"model tracks to {_mm(exact_right.max_position_error)} ({_mm(exact_right.pick_place_error)}), the "
                     f"zero-order hold's own error at {loop['rate']:g} Hz. It holds at {loop['bandwidth']:g} Hz "
                     f"bandwidth and damping {loop['damping']:g}, with the arm angles and rates measured exactly, "
                     f"no torque limit, rigid links{plants}.")

@@ -82,8 +82,8 @@ def caption(data: dict) -> str:
     off = f"max, {data['off_label']} (mm)"
     text = ("**Figure 16.** Computed-torque tracking of the cycle per controller model, masses right (plain) and "
             f"{data['off_label'].replace('masses ', 'every mass ')} in the controller (hatched)")
-    if len(data["plants"]) > 1:
-        spread = [v for v in data["plant_spread"].values() if np.isfinite(v)]
+    spread = [v for v in data["plant_spread"].values() if np.isfinite(v)]
+    if len(data["plants"]) > 1 and spread:
         text += f", {' and '.join(data['plants'])} plants (agreeing within {max(spread):.1e} relative)"
     parts = [f"{model} {table.loc[model, off]:.3g}" for model in table.index if off in table.columns]
     return text + (f". Max error (mm), masses off: {'; '.join(parts)}." if parts else ".")
