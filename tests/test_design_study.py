@@ -211,6 +211,7 @@ def test_figures(small, tmp_path):
     ({"factors": (float("nan"),)}, ParameterError), ({"payload_fractions": (0.0,)}, ParameterError),
     ({"plants": ("mujoco-x",)}, VariantError), ({"mass_error": -1.0}, ParameterError),
     ({"robots": ("no_such_robot",)}, StudyError), ({"tracking_models": ("none",)}, ParameterError),
+    ({"sensitivity_tracking": {"d3s800": ("none",)}}, ParameterError),
 ])
 def test_bad_options_one_line(given, error):
     with pytest.raises(error) as info:

@@ -135,6 +135,11 @@ class DesignOptions:
         e = self.mass_error
         if isinstance(e, bool) or not isinstance(e, (int, float)) or not math.isfinite(e) or e <= -1.0 or e == 0.0:
             raise ParameterError(f"mass error must be a finite non-zero fraction above -1, got {e!r}")
+        for models in self.sensitivity_tracking.values():
+            for model in models:  # its tracking error is kept on its rows of the sweep
+                if model not in self.sizing_models:
+                    raise ParameterError(f"sensitivity tracking model {model!r} is not a sizing model "
+                                         f"({', '.join(self.sizing_models)})")
         unknown = set(self.sensitivity_tracking) - set(self.robots)
         if unknown:
             raise ParameterError(f"sensitivity tracking names robots not swept: {', '.join(sorted(unknown))}")
