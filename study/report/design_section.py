@@ -251,10 +251,12 @@ def section(results: Path, figures: dict) -> list[str]:
            f"its masses right and with every mass of [inertia] {100 * c['mass_error']:+g} % in the controller. "
            f"Tracking over the mass sweep (controller on the plant's own masses): "
            + (", ".join(f"{', '.join(f'`{display(m)}`' for m in ms)} on {robot}" for robot, ms in tracked.items()) or "none")
-           + f", cut to keep the step within a minute of CPU ({sum(cpu.values()):.0f} s: "
-           + ", ".join(f"{k} {v:.0f} s" for k, v in cpu.items()) + ").")
+           + ", cut to keep the step within a minute of CPU.")
+    # its own line: a time, which the stale check leaves out (study.report.stale.TIMING)
+    cost = (f"The step took {sum(cpu.values()):.0f} CPU seconds (" + ", ".join(f"{k} {v:.0f}" for k, v in cpu.items())
+            + ").")
     masses = _masses_frame(d)
-    lines = [*head, ran, "",
+    lines = [*head, ran, "", cost, "",
              "Motor sizing over the cycle, per chain (1 / 2 / 3): signed peak torque, RMS torque, peak arm speed, "
              "peak power, and each model's signed error against the reference (positive: over-estimated, a motor "
              "chosen with it is conservative).", "", _table(_sizing_frame(d.sizing)), "",
