@@ -126,6 +126,20 @@ def test_tracking_table(small, robot_d3s):
     assert row.pick_place_error == row.end_error_1 == result.segment_end_errors()[-1]
 
 
+def test_a_second_plant_agrees(tmp_path):
+    # Pinocchio's constrained dynamics as the plant, masses off only (the study's own cut): the same
+    # controller must track as on the reference plant. Both plants promise their arm angles to 1e-9 rad
+    # against tracking errors of ~1e-4 rad, so the two agree to 1e-4 relative at least (1e-10 measured)
+    options = DesignOptions(robots=("d3s800",), tracking_models=("reference",), plants=("reference", "pinocchio"),
+                            plant_masses={"pinocchio": (MASSES_OFF,)}, path=PATH)
+    from study.experiments.design_study import tracking_table
+    t = tracking_table(options)
+    assert t[["plant", "masses"]].values.tolist() == [["reference", MASSES_RIGHT], ["reference", MASSES_OFF],
+                                                      ["pinocchio", MASSES_OFF]]
+    ref, pin = t.max_position_error.iloc[1], t.max_position_error.iloc[2]
+    assert abs(pin / ref - 1.0) < 1e-4 and (t.status == "ok").all()
+
+
 def test_manifest(small):
     results, data, options = small
     m = data.manifest
@@ -212,6 +226,7 @@ def test_figures(small, tmp_path):
     ({"plants": ("mujoco-x",)}, VariantError), ({"mass_error": -1.0}, ParameterError),
     ({"robots": ("no_such_robot",)}, StudyError), ({"tracking_models": ("none",)}, ParameterError),
     ({"sensitivity_tracking": {"d3s800": ("none",)}}, ParameterError),
+    ({"plant_masses": {"pinocchio": ("heavy",)}}, ParameterError), ({"plants": ("pinocchio", "reference")}, ParameterError),
 ])
 def test_bad_options_one_line(given, error):
     with pytest.raises(error) as info:

@@ -221,6 +221,11 @@ DESIGN_TRACKING_MODELS = ("reference", "simplified:rod_mass=lumped", "simplified
                           "lumped-mass:split=half", "lumped-mass:split=two-thirds", "none")
 #: Plants of the tracking table: the reference forward dynamics and Pinocchio's constrained dynamics.
 DESIGN_PLANTS = ("reference", "pinocchio")
+#: The mass cases each plant runs (``right``, ``off``; a plant not named runs both): Pinocchio, the second
+#: plant, runs the masses-off case of every model only (the case the report's answer quotes). Cut for cost:
+#: the full grid on both plants measured 59 to 66 s of CPU for the whole step on this machine, and the
+#: plants agreed to 1.5e-10 relative with the masses right as with them off.
+DESIGN_PLANT_MASSES = {"pinocchio": ("off",)}
 #: The controller's masses off: every mass of ``[inertia]`` raised by this fraction in the controller's
 #: robot (the plant keeps the robot file's masses).
 DESIGN_MASS_ERROR = 0.2

@@ -39,7 +39,7 @@ from study.delta.trajectory import PathSpec
 from study.errors import ParameterError, StudyError, VariantError
 from study.experiments import control, sizing
 from study.experiments.design import (CYCLE_PATH, DESIGN_LAW, DESIGN_MASS_ERROR, DESIGN_MASS_FACTORS,
-                                      DESIGN_PAYLOAD_FRACTIONS, DESIGN_PLANTS, DESIGN_ROBOTS,
+                                      DESIGN_PAYLOAD_FRACTIONS, DESIGN_PLANT_MASSES, DESIGN_PLANTS, DESIGN_ROBOTS,
                                       DESIGN_SENSITIVITY_TRACKING, DESIGN_SIZING_MODELS, DESIGN_TRACKING_MODELS,
                                       DESIGN_TRACKING_ROBOT, PICK_PLACE_SEGMENTS)
 from study.paths import DesignDir
@@ -83,13 +83,16 @@ class DesignOptions:
     payload_fractions : tuple of float
         Payloads as fractions of ``sizing.RATED_PAYLOAD`` (positive; 0 is the nominal row).
     sensitivity_tracking : dict
-        Robot name -> controller models (``control.MODELS`` syntax) tracked over the sweep.
+        Robot name -> controller models (``control.MODELS`` syntax) tracked over the sweep (a robot not
+        swept: its entry is not used).
     tracking_robot : str
         The robot of the tracking table.
     tracking_models : tuple of str
         Controller models of the tracking table.
     plants : tuple of str
         ``control.PLANTS``.
+    plant_masses : dict
+        Plant -> the mass cases it runs (``MASSES_RIGHT``, ``MASSES_OFF``); a plant not named runs both.
     mass_error : float
         Relative change of every mass of ``[inertia]`` in the controller's robot (the "masses off" case).
     law : str
@@ -108,6 +111,7 @@ class DesignOptions:
     tracking_robot: str = DESIGN_TRACKING_ROBOT
     tracking_models: tuple[str, ...] = DESIGN_TRACKING_MODELS
     plants: tuple[str, ...] = DESIGN_PLANTS
+    plant_masses: dict = field(default_factory=lambda: dict(DESIGN_PLANT_MASSES))
     mass_error: float = DESIGN_MASS_ERROR
     law: str = DESIGN_LAW
     path: PathSpec = CYCLE_PATH
@@ -130,6 +134,14 @@ class DesignOptions:
         for plant in self.plants:
             if plant not in control.PLANTS:
                 raise VariantError(f"unknown plant {plant!r}; known: {', '.join(control.PLANTS)}")
+        for plant, cases in self.plant_masses.items():  # a plant not run here: its entry is not used
+            if not cases or not set(cases) <= {MASSES_RIGHT, MASSES_OFF}:
+                raise ParameterError(f"plant masses of {plant!r} must be mass cases among {MASSES_RIGHT}, "
+                                     f"{MASSES_OFF}, got {cases!r}")
+        if self.plants[0] != "reference" or self.plant_masses.get("reference", (MASSES_RIGHT, MASSES_OFF)) != \
+                (MASSES_RIGHT, MASSES_OFF):
+            raise ParameterError("the reference plant comes first and runs both mass cases (the others are "
+                                 "compared with it)")
         if self.law not in control.LAWS:
             raise VariantError(f"unknown control law {self.law!r}; known: {', '.join(control.LAWS)}")
         e = self.mass_error
@@ -140,9 +152,6 @@ class DesignOptions:
                 if model not in self.sizing_models:
                     raise ParameterError(f"sensitivity tracking model {model!r} is not a sizing model "
                                          f"({', '.join(self.sizing_models)})")
-        unknown = set(self.sensitivity_tracking) - set(self.robots)
-        if unknown:
-            raise ParameterError(f"sensitivity tracking names robots not swept: {', '.join(sorted(unknown))}")
         _robot_names((*self.robots, self.tracking_robot))
         if self.path.kind not in ("line", "cycle"):
             raise ParameterError(f"the design study runs on a line or the cycle, not {self.path.kind!r}")
@@ -152,6 +161,7 @@ class DesignOptions:
         out = asdict(self)
         out["path"] = asdict(self.path)
         out["sensitivity_tracking"] = {k: list(v) for k, v in self.sensitivity_tracking.items()}
+        out["plant_masses"] = {k: list(v) for k, v in self.plant_masses.items()}
         return out
 
 
@@ -214,6 +224,8 @@ def tracking_table(options: DesignOptions) -> pd.DataFrame:
     for plant in options.plants:
         for model in options.tracking_models:
             for masses, error in ((MASSES_RIGHT, None), (MASSES_OFF, off)):
+                if masses not in options.plant_masses.get(plant, (MASSES_RIGHT, MASSES_OFF)):
+                    continue
                 result = control.simulate(robot, trajectory, model, options.law, options.loop, error, 0.0, plant)
                 s = result.summary()
                 ends = np.asarray(s["segment_end_errors"])

@@ -169,10 +169,11 @@ def _tracking_frame(d: DesignData) -> pd.DataFrame:
                f"{100 * r.mass_error:+g} %", "max": _mm(r.max_position_error), "RMS": _mm(r.rms_position_error),
                "pick and place": _mm(r.pick_place_error), "max arm angle (mrad)": f"{1e3 * r.max_angle_error:.3g}",
                "peak τ (N m)": f"{r.peak_tau:.4g}"}
+        o = other.loc[[(r.model, r.masses)]] if (r.model, r.masses) in other.index else other.iloc[:0]
         if len(other):
-            o = other.loc[[(r.model, r.masses)]]
-            row["other plants: max rel. difference"] = f"{float(np.max(np.abs(o.max_position_error / r.max_position_error - 1))):.1e}"
-        row["status"] = ", ".join(sorted({r.status, *(other.loc[[(r.model, r.masses)], 'status'] if len(other) else [])}))
+            row["other plants: max rel. difference"] = (
+                f"{float(np.max(np.abs(o.max_position_error / r.max_position_error - 1))):.1e}" if len(o) else "not run")
+        row["status"] = ", ".join(sorted({r.status, *o.status}))
         rows.append(row)
     return pd.DataFrame(rows)
 

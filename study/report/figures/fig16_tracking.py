@@ -28,7 +28,8 @@ def make(results: Path, out: Path) -> dict:
     off_label = f"masses {100 * error:+g} %"
     models = list(dict.fromkeys(track["model"]))
     plants = list(dict.fromkeys(track["plant"]))
-    cases = [(plant, masses) for plant in plants for masses in (MASSES_RIGHT, MASSES_OFF)]
+    present = set(zip(track["plant"], track["masses"]))
+    cases = [(plant, masses) for plant in plants for masses in (MASSES_RIGHT, MASSES_OFF) if (plant, masses) in present]
     width = 0.8 / len(cases)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), layout="constrained")
     for ax, (key, title) in zip(axes, PANELS):
