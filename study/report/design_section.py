@@ -80,7 +80,7 @@ def answer(results: Path) -> list[str]:
     sizing_line = (f"- **Actuator selection:** over the {duration:g} s pick-and-place cycle and the mass sweep "
                    f"({_sweep_words(d)}), " + "; ".join(parts) + ". Signed errors against the exact model (virtual "
                    "power on the closed form); they hold for rigid links and frictionless joints, within the "
-                   "swept masses.")
+                   f"swept masses around the nominal ones ({_assumed_words(_masses_frame(d))}).")
 
     t = d.tracking
     first = c["plants"][0]
