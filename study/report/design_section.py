@@ -249,7 +249,9 @@ def section(results: Path, figures: dict) -> list[str]:
            f"{c['tracking_robot']} at {loop['bandwidth']:g} Hz bandwidth, damping {loop['damping']:g}, "
            f"{loop['rate']:g} Hz with a zero-order hold, each controller model "
            f"({', '.join(f'`{display(m)}`' for m in c['tracking_models'])}) on the {' and '.join(c['plants'])} plants, "
-           f"its masses right and with every mass of [inertia] {100 * c['mass_error']:+g} % in the controller. "
+           f"its masses right and with every mass of [inertia] {100 * c['mass_error']:+g} % in the controller"
+           + "".join(f" ({plant}: masses {' and '.join(cases)} only)" for plant, cases in c.get("plant_masses", {}).items()
+                     if plant in c["plants"] and len(cases) < 2) + ". "
            f"Tracking over the mass sweep (controller on the plant's own masses): "
            + (", ".join(f"{', '.join(f'`{display(m)}`' for m in ms)} on {robot}" for robot, ms in tracked.items()) or "none")
            + ", cut to keep the step within a minute of CPU.")
