@@ -22,7 +22,7 @@ from study.provenance import provenance
 from study.report.claims import (DEVIATES_REL, HEADING_HYPOTHESIS, StudyData, accuracy_of, chain_plane_test,
                                  claim_accelerations, claim_candidate, claim_figure5, claim_torques, claims,
                                  paths_of)
-from study.report.figures import make_all
+from study.report.figures import make_all, table_markdown
 from study.report.figures.common import fmt as _fmt
 
 def _values(column: pd.Series) -> str:
@@ -304,5 +304,5 @@ def _figure_sections(figures: dict) -> list[str]:
             lines += [f"- `{name}`: not drawn, its input is missing ({info['missing']}).", ""]
             continue
         png = Path(info["paths"][0]).name
-        lines += [f"![{name}](figures/{png})", "", info["caption"], ""]
+        lines += [f"![{name}](figures/{png})", "", info["caption"], "", *table_markdown(info.get("table"))]
     return lines

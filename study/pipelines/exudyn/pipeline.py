@@ -27,7 +27,7 @@ from study.pipelines.exudyn.forward import run_forward
 from study.pipelines.exudyn.model import Options, build_model, equation_counts, quiet, simulation_settings
 from study.pipelines.exudyn.monitor import StepMonitor, honest_status
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import MODES, SOLVER, Accuracy, PipelineSpec, Tolerance, absolute, mode_quantities
+from study.pipelines.spec import MODES, SOLVER, Accuracy, PipelineSpec, Style, Tolerance, absolute, mode_quantities
 
 VARIANTS: dict[str, tuple[str, ...]] = {
     # true first: the typical model of the paper's Table 1 (left column), the one Adams solved.
@@ -106,7 +106,7 @@ def run(robot: Robot, trajectory: Trajectory, variant: dict,
             raise SolverError(f"exudyn: {text[0] if text else type(exc).__name__}") from None
         finally:
             # The user function holds the monitor, which holds the system: without this every case
-            # kept its whole Exudyn system alive (~2.2 MiB per case, issue 14).
+            # kept its whole Exudyn system alive (~2.2 MiB per case).
             mbs.SetPostStepUserFunction(0)
             mbs.SetPreStepUserFunction(0)
         solve_seconds = time.perf_counter() - start
@@ -284,6 +284,8 @@ def _raw_tolerances(o: Options) -> dict[str, Tolerance]:
 
 SPEC = PipelineSpec(
     name="exudyn", run=run, describe=describe, variants=VARIANTS, label="Exudyn (typical model)",
+    marker="s", styles={"rods=false": Style("#ff9896", "o"), "velocity=raw": Style("#800000", "v"),
+                        "mode=forward": Style("#ff4500", "P")},
     colour="tab:red", summary="the typical model with connecting rods, in Exudyn",
     quantities=("theta", "omega", "alpha", "tau"), packages=("exudyn",),
     variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")), check=_check,

@@ -29,13 +29,12 @@ import numpy as np
 from study.delta.dynamics import require_inertia
 from study.delta.forward import (PathTorque, _nodes, _stage_times, _steps_per_piece, estimate_status,
                                  torque_label)
-from study.delta.kinematics import forearm_vectors
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
 from study.errors import ParameterError
 from study.pipelines.pinocchio import model as pm
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import MODES, Accuracy, PipelineSpec, absolute, mode_quantities
+from study.pipelines.spec import MODES, Accuracy, PipelineSpec, Style, absolute, mode_quantities
 
 VARIANTS: dict[str, tuple[str, ...]] = {"mode": MODES, "rods": ("true", "false")}
 
@@ -405,6 +404,7 @@ def describe(robot: Robot, variant: dict) -> dict:
 
 SPEC = PipelineSpec(
     name="pinocchio", run=run, describe=describe, variants=VARIANTS, label="pinocchio", colour="tab:cyan",
+    marker="p", styles={"mode=forward": Style("#008b8b", "h"), "rods=false": Style("#9edae5", "H")},
     summary="the Delta as a Pinocchio tree with six 3D point constraints (inverse: Newton and the KKT "
             "inverse dynamics; forward: constraintDynamics and RK4)",
     quantities=("theta", "omega", "alpha", "tau"),
