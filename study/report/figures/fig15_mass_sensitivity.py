@@ -85,9 +85,11 @@ def make(results: Path, out: Path) -> dict:
                     hi = np.array([v.max() for v in values])
                     mid = 0.5 * (lo + hi)
                     x = np.array(idx) + offset
-                    ax.errorbar(x, mid, yerr=[mid - lo, hi - mid], color=model_colour(model),
-                                marker=model_marker(model), ms=3.5, lw=1, capsize=1.5,
-                                label=display(model) if group == points[0][0] else None)
+                    # the series (a line carrying its label) and its chain range as bars in its colour
+                    ax.plot(x, mid, color=model_colour(model), marker=model_marker(model), ms=3.5, lw=1,
+                            label=display(model) if group == points[0][0] else None)
+                    ax.errorbar(x, mid, yerr=[mid - lo, hi - mid], fmt="none", ecolor=model_colour(model),
+                                elinewidth=1, capsize=1.5)
             ax.set_xticks(range(len(points)), [p[1] for p in points], fontsize=7)
             for i, (group, _, _) in enumerate(points):
                 if i and points[i - 1][0] != group:
