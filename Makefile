@@ -46,6 +46,7 @@ report: sweep maps
 	$(CLI) convergence
 	# the report reads no cold-compile time: the bench skips that subprocess (~50 s) here
 	$(CLI) bench --no-cold-compile --out results/bench.json
+	$(CLI) design
 	$(CLI) report
 	$(CLI) html
 
@@ -74,4 +75,5 @@ baseline: setup
 clean:
 	rm -rf results/sweep results/paper results/maps results/convergence results/regress results/bench.json report/figures/*.svg \
 		report/index.html .pytest_cache
+	rm -rf results/design
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -64,6 +64,11 @@ def build_small_results(robot, results):
     short = PathSpec(duration=0.01).trajectory(robot)
     timing = bench(robot, short, ["loop-closure", "simplified"], repeats=1, cold_compile=False)
     ResultsDir(results).bench.write_text(json.dumps(timing))
+    # the design study (Figures 15 and 16) on one robot, one factor, one payload, three controller models
+    from study.experiments.design_study import DesignOptions, write_design
+    write_design(ResultsDir(results).design.root, DesignOptions(
+        robots=("d3s800",), factors=(2.0,), payload_fractions=(1.0,),
+        tracking_models=("reference", "simplified:rod_mass=ignored", "none"), path=PathSpec()))
     return results
 
 
