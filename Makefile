@@ -73,7 +73,6 @@ baseline: setup
 	$(CLI) baseline --jobs $(JOBS) --reason "$(REASON)"
 
 clean:
-	rm -rf results/sweep results/paper results/maps results/convergence results/regress results/bench.json report/figures/*.svg \
-		report/index.html .pytest_cache
-	rm -rf results/design
+	rm -rf results/sweep results/paper results/maps results/convergence results/design results/regress results/regress-* \
+		results/bench.json report/figures/*.svg report/index.html .pytest_cache
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +
