@@ -87,6 +87,20 @@ class ConvergenceDir(_Folder):
 
 
 @dataclass(frozen=True)
+class ForwardDir(_Folder):
+    """``delta-study forward``: the forward-dynamics study (study.experiments.forward_study)."""
+
+    root: Path
+
+    cycle_samples = property(lambda self: self.root / "cycle_samples.csv")
+    cycle = property(lambda self: self.root / "cycle.csv")
+    convergence = property(lambda self: self.root / "convergence.csv")
+    energy = property(lambda self: self.root / "energy.csv")
+    cost = property(lambda self: self.root / "cost.csv")
+    manifest = property(lambda self: self.root / "manifest.json")
+
+
+@dataclass(frozen=True)
 class MapsDir(_Folder):
     """The folder of one robot's maps: ``results/maps/<robot>/``."""
 
@@ -111,6 +125,7 @@ class ResultsDir(_Folder):
     sweep = property(lambda self: SweepDir(self.root / "sweep"))
     paper = property(lambda self: PaperDir(self.root / "paper"))
     convergence = property(lambda self: ConvergenceDir(self.root / "convergence"))
+    forward = property(lambda self: ForwardDir(self.root / "forward"))
     regress = property(lambda self: SweepDir(self.root / "regress"))
     bench = property(lambda self: self.root / "bench.json")
     baseline = property(lambda self: SweepDir(self.root / "baseline"))

@@ -100,6 +100,15 @@ PAYLOADS = (0.0, 2.0)
 #: its rods), and Pinocchio's inverse dynamics, a fourth formulation of the torques.
 FORWARD_CHOICES = ("loop-closure:mode=forward", "pinocchio", "pinocchio:mode=forward",
                    "mujoco:mode=forward,drive=arms", "exudyn:mode=forward")
+#: The forward study's error against the step (``delta-study forward``): the steps of each engine with a
+#: step option (s), on the cycle's 1 ms samples (every sample interval takes an even number of steps, so
+#: 5e-4 s is the coarsest); Exudyn's three (~1.2 ms of CPU per generalized-alpha step) keep the study
+#: within its time budget.
+FORWARD_STEPS = {"loop-closure": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5), "pinocchio": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5),
+                 "mujoco": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5), "exudyn": (5e-4, 2.5e-4, 1.25e-4)}
+#: The free swing of the energy check: zero torques from rest at home for this long (s); from home the
+#: robot falls to its stretched boundary (an arm aligned with its forearms) at about 0.34 s.
+FREE_SWING_SECONDS = 0.3
 
 PRESETS = {
     "report": Preset("report", (

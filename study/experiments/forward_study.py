@@ -1,0 +1,290 @@
+"""``delta-study forward``: the forward-dynamics study, every engine driven by torques (results/forward/).
+
+Four measurements, each of every forward choice of the study (``design.FORWARD_CHOICES`` with
+``mode=forward``; a choice whose pipeline is not installed or not registered is left out):
+
+- **the open-loop cycle** (``cycle_samples.csv``, ``cycle.csv``): the pick-and-place cycle
+  (``design.CYCLE_PATH``) under the reference torques, each engine at its default settings (its own
+  step-halving estimate and status included), from the cycle's start at rest. The exact solution of that
+  forward problem is the reference motion itself (the torques were computed from it), so the error of a
+  run is |theta - theta_ref| per sample and chain with theta_ref, omega_ref in closed form
+  (``forward.reference_motion``): no second integration is the yardstick.
+- **the error against the step** (``convergence.csv``): the same run without the estimate at the steps of
+  ``design.FORWARD_STEPS``; the observed order is the least-squares slope of log(max error) against
+  log(step) (a straight line in the log-log plot when the run is in its asymptotic range).
+- **the energy drift of a free swing** (``energy.csv``): zero torques from rest at home, gravity on, for
+  ``design.FREE_SWING_SECONDS`` (from home the robot falls to its stretched boundary, an arm aligned with
+  its forearms, at about 0.34 s: the swing ends before it). The energy is E = T + U of the *reference's*
+  mass model evaluated on each engine's theta, omega (``forward.mass_matrix``, ``forward.potential_energy``
+  at the platform of the forward kinematics of theta): it measures the engine's motion with the
+  reference's energy function, so a model whose masses differ (MuJoCo's bodies, Exudyn's rods as bodies)
+  shows its difference as drift too.
+- **the cost** (``cost.csv``): timings, not results: the wall time of the integration loop
+  (``PipelineResult.solve_seconds``, set-up apart) per simulated second at the default step, estimate off,
+  median and interquartile range over ``COST_REPEATS`` runs of the first ``COST_SECONDS`` of the cycle, BLAS
+  on one thread (as ``delta-study bench``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import statistics
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from study.blas import one_thread
+from study.delta.forward import TableTorque, mass_matrix, platform_positions, potential_energy, reference_motion
+from study.delta.robot import Robot
+from study.delta.trajectory import PathSpec, Trajectory
+from study.errors import StudyError, VariantError
+from study.experiments.cases import PipelineChoice
+from study.experiments.design import CYCLE_PATH, FORWARD_CHOICES, FORWARD_STEPS, FREE_SWING_SECONDS
+from study.io import atomic_paths, dump_csv, dump_json
+from study.paths import ForwardDir
+from study.pipelines import run_pipeline, study_packages
+from study.provenance import provenance
+
+#: The options object of each pipeline with a forward mode (module, class); the engines whose options serve
+#: both modes keep the forward settings in a nested ``forward`` object (``_with``).
+FORWARD_OPTIONS = {"loop-closure": ("study.delta.forward", "ForwardOptions"),
+                   "pinocchio": ("study.pipelines.pinocchio.pipeline", "PinocchioOptions"),
+                   "mujoco": ("study.pipelines.mujoco.options", "Options"),
+                   "exudyn": ("study.pipelines.exudyn.pipeline", "Options"),
+                   "simplified": ("study.pipelines.simplified.pipeline", "ForwardOptions")}
+
+#: What the engines can reach open loop under the reference torques (rad, and rate error as a fraction of
+#: the chain's peak rate): the accuracy figures of the forward-dynamics issue, per pipeline.
+TARGETS = {"loop-closure": (1e-10, 1e-9), "pinocchio": (1e-9, 1e-8), "simplified": (1e-8, 1e-7),
+           "exudyn": (1e-6, 1e-5), "mujoco": (1e-4, 1e-3)}
+
+#: The cost measurement: runs per engine (median and interquartile range) and the simulated time of each.
+COST_REPEATS = 3
+COST_SECONDS = 0.05
+
+
+def forward_choices(choices=FORWARD_CHOICES) -> list[PipelineChoice]:
+    """The choices of ``choices`` that run in mode=forward, those whose pipeline is unknown left out."""
+    out = []
+    for text in choices:
+        choice = PipelineChoice.parse(text)
+        try:
+            if choice.resolved().get("mode") == "forward":
+                out.append(choice)
+        except (VariantError, ImportError):
+            continue  # a pipeline (or variant) that does not exist here is simply not in the study
+    return out
+
+
+def default_options(name: str):
+    """The default options object of pipeline ``name``'s forward mode; None when it is not known here."""
+    if name not in FORWARD_OPTIONS:
+        return None
+    module, cls = FORWARD_OPTIONS[name]
+    try:
+        return getattr(importlib.import_module(module), cls)()
+    except (ImportError, AttributeError):
+        return None
+
+
+def _with(options, **changes):
+    """``replace`` on the forward settings: the options themselves, or their nested ``forward`` part; only
+    the fields that exist there (an engine without an estimate simply has none to switch off)."""
+    target = getattr(options, "forward", None) or options
+    names = getattr(target, "__dataclass_fields__", {})
+    changed = replace(target, **{k: v for k, v in changes.items() if k in names})
+    return replace(options, forward=changed) if target is not options else changed
+
+
+def default_step(options) -> float:
+    target = getattr(options, "forward", None) or options
+    return float(getattr(target, "step", float("nan")))
+
+
+def _errors(result, theta_ref: np.ndarray, omega_ref: np.ndarray):
+    """|d theta| (n, 3) rad and |d omega| / peak |omega_ref| (n, 3) per chain (NaN where not computed)."""
+    d_theta = np.abs(np.asarray(result.theta, dtype=float) - theta_ref)
+    peak = np.max(np.abs(omega_ref), axis=0)
+    d_omega = np.abs(np.asarray(result.omega, dtype=float) - omega_ref) / np.where(peak > 0, peak, np.nan)
+    return d_theta, d_omega
+
+
+def _run(choice: PipelineChoice, robot: Robot, trajectory: Trajectory, options):
+    """One run: (result or None, status, message, CPU seconds of the call)."""
+    start = time.process_time()
+    try:
+        result = run_pipeline(choice.name, robot, trajectory, dict(choice.overrides), options)
+    except StudyError as exc:
+        return None, "failed", str(exc).splitlines()[0], time.process_time() - start
+    return result, result.status, result.message, time.process_time() - start
+
+
+def cycle_runs(robot: Robot, choices, path: PathSpec = CYCLE_PATH):
+    """The open-loop cycle in every engine at its defaults: (per sample and chain, one row per run)."""
+    trajectory = path.trajectory(robot)
+    theta_ref, omega_ref, _ = reference_motion(robot, trajectory.position, trajectory.velocity,
+                                               trajectory.acceleration)
+    samples, summary = [], []
+    for choice in choices:
+        options = default_options(choice.name)
+        result, status, message, cpu = _run(choice, robot, trajectory, options)
+        target = TARGETS.get(choice.name, (np.nan, np.nan))
+        row = {"choice": str(choice), "pipeline": choice.name, "step": default_step(options) if options else np.nan,
+               "status": status, "message": message, "cpu_s": cpu, "target_theta": target[0],
+               "target_rel_omega": target[1], "max_theta_error": np.nan, "max_rel_omega_error": np.nan}
+        if result is not None:
+            d_theta, d_omega = _errors(result, theta_ref, omega_ref)
+            row.update(max_theta_error=float(np.nanmax(d_theta)), max_rel_omega_error=float(np.nanmax(d_omega)))
+            for i in range(3):
+                samples.append(pd.DataFrame({"choice": str(choice), "t": trajectory.t, "chain": i + 1,
+                                             "theta_error": d_theta[:, i], "rel_omega_error": d_omega[:, i]}))
+        summary.append(row)
+    return (pd.concat(samples, ignore_index=True) if samples else
+            pd.DataFrame(columns=["choice", "t", "chain", "theta_error", "rel_omega_error"]), pd.DataFrame(summary))
+
+
+def observed_order(steps, errors) -> float:
+    """Least-squares slope of log(error) against log(step) over the finite, positive errors (NaN with
+    fewer than two)."""
+    steps, errors = np.asarray(steps, dtype=float), np.asarray(errors, dtype=float)
+    keep = np.isfinite(errors) & (errors > 0)
+    if keep.sum() < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(steps[keep]), np.log(errors[keep]), 1)[0])
+
+
+def step_convergence(robot: Robot, choices, path: PathSpec = CYCLE_PATH, steps=None) -> pd.DataFrame:
+    """Error against the step of each engine with a step option (``design.FORWARD_STEPS``), estimate off;
+    the column ``order`` repeats the engine's observed order on each of its rows."""
+    steps = FORWARD_STEPS if steps is None else steps
+    trajectory = path.trajectory(robot)
+    theta_ref, omega_ref, _ = reference_motion(robot, trajectory.position, trajectory.velocity,
+                                               trajectory.acceleration)
+    rows = []
+    for choice in choices:
+        options = default_options(choice.name)
+        if options is None or choice.name not in steps:
+            continue
+        block = []
+        for step in steps[choice.name]:
+            result, status, message, cpu = _run(choice, robot, trajectory, _with(options, step=step, estimate=False))
+            row = {"choice": str(choice), "pipeline": choice.name, "step": step, "status": status,
+                   "message": message, "cpu_s": cpu, "max_theta_error": np.nan, "max_rel_omega_error": np.nan}
+            if result is not None:
+                d_theta, d_omega = _errors(result, theta_ref, omega_ref)
+                row.update(max_theta_error=float(np.nanmax(d_theta)), max_rel_omega_error=float(np.nanmax(d_omega)))
+            block.append(row)
+        order = observed_order([r["step"] for r in block], [r["max_theta_error"] for r in block])
+        rows += [{**r, "order": order} for r in block]
+    return pd.DataFrame(rows, columns=["choice", "pipeline", "step", "status", "message", "cpu_s",
+                                       "max_theta_error", "max_rel_omega_error", "order"])
+
+
+def swing_path(seconds: float = FREE_SWING_SECONDS) -> PathSpec:
+    """The free swing's carrier path: it only sets the start (home, at rest) and the sample times (1 ms)."""
+    return PathSpec(kind="line", law="cycloidal", distance=0.001, duration=seconds)
+
+
+def energy_of(robot: Robot, theta: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """T and U (J) of the reference's mass model (rods included) at arm angles theta and rates omega (n, 3)."""
+    P = platform_positions(robot, theta)
+    return 0.5 * np.einsum("ni,nij,nj->n", omega, mass_matrix(robot, theta), omega), potential_energy(robot, theta, P)
+
+
+def free_swing(robot: Robot, choices, seconds: float = FREE_SWING_SECONDS) -> pd.DataFrame:
+    """Per engine and sample of a free swing (zero torques, gravity on): T, U and the drift E - E(0) (J)
+    of the reference's energy function on the engine's motion, with the run's status."""
+    trajectory = swing_path(seconds).trajectory(robot)
+    zero = TableTorque(np.array([trajectory.t[0], trajectory.t[-1]]), np.zeros((2, 3)), label="zero")
+    frames = []
+    for choice in choices:
+        options = default_options(choice.name)
+        if options is None:
+            continue
+        result, status, message, cpu = _run(choice, robot, trajectory, _with(options, torque=zero))
+        frame = pd.DataFrame({"choice": str(choice), "t": trajectory.t, "status": status, "message": message,
+                              "cpu_s": cpu, "T": np.nan, "U": np.nan, "drift": np.nan})
+        if result is not None:
+            T, U = energy_of(robot, np.asarray(result.theta, dtype=float), np.asarray(result.omega, dtype=float))
+            E = T + U
+            frame["T"], frame["U"], frame["drift"] = T, U, E - E[0]
+        frames.append(frame)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def energy_summary(energy: pd.DataFrame) -> pd.DataFrame:
+    """Per engine: max |E - E(0)| (J), the same over the swing's largest kinetic energy, and the status."""
+    rows = []
+    for choice, g in energy.groupby("choice", sort=False):
+        drift = float(np.nanmax(np.abs(g["drift"]))) if g["drift"].notna().any() else np.nan
+        rows.append({"choice": choice, "status": g["status"].iloc[0], "max_drift_J": drift,
+                     "max_kinetic_J": float(np.nanmax(g["T"])) if g["T"].notna().any() else np.nan,
+                     "rel_drift": drift / float(np.nanmax(g["T"])) if g["T"].notna().any() else np.nan})
+    return pd.DataFrame(rows, columns=["choice", "status", "max_drift_J", "max_kinetic_J", "rel_drift"])
+
+
+def cost(robot: Robot, choices, repeats: int = COST_REPEATS, seconds: float = COST_SECONDS) -> pd.DataFrame:
+    """Timings: integration wall seconds per simulated second at each engine's default step, estimate off
+    (median and interquartile range of ``repeats`` runs on the first ``seconds`` of the cycle)."""
+    trajectory = CYCLE_PATH.trajectory(robot)
+    trajectory = trajectory.head(int(round(seconds / (trajectory.t[1] - trajectory.t[0]))) + 1)
+    simulated = float(trajectory.t[-1] - trajectory.t[0])
+    rows = []
+    with one_thread(respect_user=False):
+        for choice in choices:
+            options = default_options(choice.name)
+            if options is None:
+                continue
+            options = _with(options, estimate=False)
+            _run(choice, robot, trajectory, options)  # untimed: model and compile caches warm
+            per_second, setup = [], []
+            for _ in range(repeats):
+                result, status, message, _cpu = _run(choice, robot, trajectory, options)
+                if result is None:
+                    break
+                per_second.append(result.solve_seconds / simulated)
+                setup.append(result.setup_seconds)
+            q = np.percentile(per_second, [25, 75]) if per_second else (np.nan, np.nan)
+            rows.append({"choice": str(choice), "step": default_step(options), "simulated_s": simulated,
+                         "repeats": len(per_second),
+                         "s_per_simulated_s": statistics.median(per_second) if per_second else np.nan,
+                         "iqr_low": float(q[0]), "iqr_high": float(q[1]),
+                         "setup_s": statistics.median(setup) if setup else np.nan})
+    return pd.DataFrame(rows, columns=["choice", "step", "simulated_s", "repeats", "s_per_simulated_s",
+                                       "iqr_low", "iqr_high", "setup_s"])
+
+
+def write_forward_study(robot: Robot, out_dir: str | Path, path: PathSpec = CYCLE_PATH, steps=None,
+                        swing_seconds: float = FREE_SWING_SECONDS, cost_repeats: int = COST_REPEATS,
+                        choices=FORWARD_CHOICES) -> ForwardDir:
+    """Every table of the forward study into ``out_dir`` (all or none: renamed into place together)."""
+    folder = ForwardDir(Path(out_dir))
+    chosen = forward_choices(choices)
+    if not chosen:
+        raise StudyError("forward study: no forward choice of the study can run here")
+    start = time.process_time()
+    samples, cycle = cycle_runs(robot, chosen, path)
+    convergence = step_convergence(robot, chosen, path, steps)
+    energy = free_swing(robot, chosen, swing_seconds)
+    timings = cost(robot, chosen, cost_repeats)
+    manifest = {"kind": "forward-dynamics", "choices": [str(c) for c in chosen],
+                "cycle_path": {k: getattr(path, k) for k in ("kind", "law", "plan", "duration", "dt")},
+                "steps": {k: list(v) for k, v in (FORWARD_STEPS if steps is None else steps).items()},
+                "free_swing_seconds": swing_seconds, "targets": TARGETS,
+                "energy_note": "E = T + U of the reference's mass model evaluated on each engine's theta, omega",
+                "cost_note": f"timings: integration wall time per simulated second at the default step, "
+                             f"estimate off, median of {cost_repeats} runs of {COST_SECONDS} s, BLAS one thread",
+                "cpu_seconds": time.process_time() - start, "robot": robot.to_dict(),
+                "provenance": provenance(study_packages())}
+    with atomic_paths(folder.cycle_samples, folder.cycle, folder.convergence, folder.energy, folder.cost,
+                      folder.manifest) as (a, b, c, d, e, f):
+        dump_csv(samples, a)
+        dump_csv(cycle, b)
+        dump_csv(convergence, c)
+        dump_csv(energy, d)
+        dump_csv(timings, e)
+        dump_json(manifest, f)
+    return folder
