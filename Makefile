@@ -45,6 +45,7 @@ report: sweep maps
 	$(CLI) paper
 	$(CLI) convergence
 	$(CLI) bench --out results/bench.json
+	$(CLI) forward
 	$(CLI) report
 	$(CLI) html
 
@@ -71,6 +72,6 @@ baseline: setup
 	$(CLI) baseline --jobs $(JOBS) --reason "$(REASON)"
 
 clean:
-	rm -rf results/sweep results/paper results/maps results/convergence results/regress results/bench.json report/figures/*.svg \
+	rm -rf results/sweep results/paper results/maps results/convergence results/forward results/regress results/bench.json report/figures/*.svg \
 		report/index.html .pytest_cache
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

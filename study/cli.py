@@ -1,5 +1,5 @@
 """The command-line face of the study: ``delta-study run | describe | pipelines | bench | table | sweep | paper
-| convergence | report | html | stale | regress | baseline | control | size``.
+| convergence | forward | report | html | stale | regress | baseline | control | size``.
 
 Degrees exist only here (plan and elevation angles); everything handed to the package is SI. Every
 error is one line on stderr (``error: ...``) and a non-zero exit; output files are written atomically.
@@ -165,6 +165,11 @@ def build_parser() -> argparse.ArgumentParser:
     conv = sub.add_parser("convergence", help="error against dt on the paper's path")
     conv.add_argument("--out", default=None, help="default results/convergence")
     conv.add_argument("--robot", default=None)
+
+    fwd = sub.add_parser("forward", help="forward dynamics of every engine: the open-loop cycle, error against "
+                                         "the step, free-swing energy drift, cost (results/forward/)")
+    fwd.add_argument("--out", default=None, help="default results/forward")
+    fwd.add_argument("--robot", default=None)
 
     report = sub.add_parser("report", help="figures and report/report.md from results/")
     report.add_argument("--results", default=None)
@@ -565,6 +570,17 @@ def cmd_convergence(args) -> int:
     return 0
 
 
+def cmd_forward(args) -> int:
+    from study.delta.library import load as load_robot
+    from study.experiments.forward_study import write_forward_study
+    from study.paths import ForwardDir, ResultsDir
+
+    folder = ForwardDir(args.out) if args.out else ResultsDir().forward
+    write_forward_study(load_robot(args.robot), folder.root)
+    print(f"forward dynamics -> {folder.root}")
+    return 0
+
+
 def cmd_html(args) -> int:
     from study.report.html import write_html
     from study.paths import REPORT
@@ -605,6 +621,7 @@ def cmd_report(args) -> int:
 COMMANDS = {"run": cmd_run, "describe": cmd_describe, "pipelines": cmd_pipelines, "robots": cmd_robots,
             "simulate": cmd_simulate, "maps": cmd_maps, "bench": cmd_bench,
             "table": cmd_table, "sweep": cmd_sweep, "paper": cmd_paper, "convergence": cmd_convergence,
+            "forward": cmd_forward,
             "report": cmd_report, "html": cmd_html, "stale": cmd_stale, "regress": cmd_regress, "baseline": cmd_baseline,
             "control": cmd_control, "size": cmd_size}
 
