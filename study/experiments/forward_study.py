@@ -11,7 +11,10 @@ Four measurements, each of every forward choice of the study (``design.FORWARD_C
   (``forward.reference_motion``): no second integration is the yardstick.
 - **the error against the step** (``convergence.csv``): the same run without the estimate at the steps of
   ``design.FORWARD_STEPS``; the observed order is the least-squares slope of log(max error) against
-  log(step) (a straight line in the log-log plot when the run is in its asymptotic range).
+  log(step) (a straight line in the log-log plot when the run is in its asymptotic range). Beside them
+  (``kind`` = ``linear_torque``) the reference dynamics driven by the torque linear between the step ends
+  of MuJoCo's and Exudyn's runs, integrated accurately: the part of those engines' error that is their
+  representation of the input, not their integrator or constraints (``linear_torque_rows``).
 - **the energy drift of a free swing** (``energy.csv``): zero torques from rest at home, gravity on, for
   ``design.FREE_SWING_SECONDS`` (from home the robot falls to its stretched boundary, an arm aligned with
   its forearms, at about 0.34 s: the swing ends before it). The energy is E = T + U of the *reference's*
@@ -158,7 +161,9 @@ def observed_order(steps, errors) -> float:
 
 def step_convergence(robot: Robot, choices, path: PathSpec = CYCLE_PATH, steps=None) -> pd.DataFrame:
     """Error against the step of each engine with a step option (``design.FORWARD_STEPS``), estimate off;
-    the column ``order`` repeats the engine's observed order on each of its rows."""
+    the column ``order`` repeats the engine's observed order on each of its rows. The ``status`` is the
+    run's own: without its estimate an engine whose status rests on step halving (the reference, Pinocchio)
+    says ``non-finite`` (no estimate), the error is measured here against the reference motion instead."""
     steps = FORWARD_STEPS if steps is None else steps
     trajectory = path.trajectory(robot)
     theta_ref, omega_ref, _ = reference_motion(robot, trajectory.position, trajectory.velocity,
@@ -178,9 +183,45 @@ def step_convergence(robot: Robot, choices, path: PathSpec = CYCLE_PATH, steps=N
                 row.update(max_theta_error=float(np.nanmax(d_theta)), max_rel_omega_error=float(np.nanmax(d_omega)))
             block.append(row)
         order = observed_order([r["step"] for r in block], [r["max_theta_error"] for r in block])
-        rows += [{**r, "order": order} for r in block]
-    return pd.DataFrame(rows, columns=["choice", "pipeline", "step", "status", "message", "cpu_s",
+        rows += [{**r, "kind": "engine", "order": order} for r in block]
+    rows += linear_torque_rows(robot, trajectory, theta_ref, omega_ref,
+                               sorted({h for c in choices if c.name in LINEAR_TORQUE_ENGINES
+                                       for h in steps.get(c.name, ())}, reverse=True))
+    return pd.DataFrame(rows, columns=["choice", "pipeline", "kind", "step", "status", "message", "cpu_s",
                                        "max_theta_error", "max_rel_omega_error", "order"])
+
+
+#: The engines that read the torque at their step ends only, linear in between (MuJoCo's act/ctrl ramp,
+#: Exudyn's load at the generalized-alpha step ends): ``linear_torque_rows`` measures what that alone costs.
+LINEAR_TORQUE_ENGINES = ("mujoco", "exudyn")
+LINEAR_TORQUE = "reference dynamics, torque linear between step ends"
+
+
+def linear_torque_rows(robot: Robot, trajectory: Trajectory, theta_ref, omega_ref, steps) -> list[dict]:
+    """The exact (reference) dynamics driven by the reference torque sampled every ``h`` (and at the law's
+    breaks) and linear in between, integrated by RK4 at its default step: the error an engine that
+    represents the input that way makes with a perfect integrator (the trapezoidal rule's O(h^2) on the
+    torque's work). One row per step h, ``kind`` = ``linear_torque``."""
+    from study.delta.forward import ForwardOptions, PathTorque, _nodes, _steps_per_piece
+
+    torque = PathTorque(robot, trajectory)
+    nodes = _nodes(trajectory.t, torque.breaks)
+    block = []
+    for h in steps:
+        pieces = _steps_per_piece(nodes, h, even=True)  # the step ends of the engines' own runs
+        times = np.unique(np.concatenate([np.linspace(a, b, m + 1) for a, b, m in zip(nodes[:-1], nodes[1:], pieces)]))
+        table = TableTorque(times, torque(times), label=f"reference sampled every {h:g} s")
+        result, status, message, cpu = _run(PipelineChoice.parse("loop-closure:mode=forward"), robot, trajectory,
+                                            ForwardOptions(torque=table, estimate=False))
+        row = {"choice": LINEAR_TORQUE, "pipeline": "loop-closure", "kind": "linear_torque", "step": h,
+               "status": status, "message": message, "cpu_s": cpu, "max_theta_error": np.nan,
+               "max_rel_omega_error": np.nan}
+        if result is not None:
+            d_theta, d_omega = _errors(result, theta_ref, omega_ref)
+            row.update(max_theta_error=float(np.nanmax(d_theta)), max_rel_omega_error=float(np.nanmax(d_omega)))
+        block.append(row)
+    order = observed_order([r["step"] for r in block], [r["max_theta_error"] for r in block])
+    return [{**r, "order": order} for r in block]
 
 
 def swing_path(seconds: float = FREE_SWING_SECONDS) -> PathSpec:

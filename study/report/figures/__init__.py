@@ -11,7 +11,7 @@ from pathlib import Path
 FIGURES = ("fig1_robot", "fig2_arm_rates", "fig3_platform_rates", "fig4_sparsity", "fig5_deviation",
            "fig6_cost", "fig7_convergence", "fig8_elevations", "fig9_workspace", "fig10_cycle_kinematics",
            "fig11_alpha_deviation", "fig12_cycle_torques", "fig13_torque_errors", "fig14_deviation_map",
-           "anim_cycle")
+           "anim_cycle", "fig17_forward_cycle", "fig18_forward_convergence")
 
 
 def make_all(results: Path, out: Path) -> dict:
