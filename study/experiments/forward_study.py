@@ -22,10 +22,10 @@ Four measurements, each of every forward choice of the study (``design.FORWARD_C
   at the platform of the forward kinematics of theta): it measures the engine's motion with the
   reference's energy function, so a model whose masses differ (MuJoCo's bodies, Exudyn's rods as bodies)
   shows its difference as drift too.
-- **the cost** (``cost.csv``): timings, not results: the wall time of the integration loop
-  (``PipelineResult.solve_seconds``, set-up apart) per simulated second at the default step, estimate off,
-  median and interquartile range over ``COST_REPEATS`` runs of the first ``COST_SECONDS`` of the cycle, BLAS
-  on one thread (as ``delta-study bench``).
+- **the cost** (``cost.csv``): timings, not results: CPU seconds of the integration per simulated second
+  at the default step, estimate off (two run lengths differenced, so the set-up cancels; ``cost``), median
+  and interquartile range over ``COST_REPEATS``, BLAS on one thread (as ``delta-study bench``). CPU time,
+  not wall time: on a shared machine the wall time of the same run doubled under load, its CPU time did not.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ TARGETS = {"loop-closure": (1e-10, 1e-9), "pinocchio": (1e-9, 1e-8), "simplified
 
 #: The cost measurement: runs per engine (median and interquartile range) and the simulated time of each.
 COST_REPEATS = 3
-COST_SECONDS = 0.05
+COST_SECONDS = (0.025, 0.075)
 
 
 def forward_choices(choices=FORWARD_CHOICES) -> list[PipelineChoice]:
@@ -267,12 +267,19 @@ def energy_summary(energy: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["choice", "status", "max_drift_J", "max_kinetic_J", "rel_drift"])
 
 
-def cost(robot: Robot, choices, repeats: int = COST_REPEATS, seconds: float = COST_SECONDS) -> pd.DataFrame:
-    """Timings: integration wall seconds per simulated second at each engine's default step, estimate off
-    (median and interquartile range of ``repeats`` runs on the first ``seconds`` of the cycle)."""
-    trajectory = CYCLE_PATH.trajectory(robot)
-    trajectory = trajectory.head(int(round(seconds / (trajectory.t[1] - trajectory.t[0]))) + 1)
-    simulated = float(trajectory.t[-1] - trajectory.t[0])
+def cost(robot: Robot, choices, repeats: int = COST_REPEATS, seconds=COST_SECONDS) -> pd.DataFrame:
+    """Timings: CPU seconds per simulated second at each engine's default step, estimate off.
+
+    Each repetition runs the first ``seconds[0]`` and the first ``seconds[1]`` of the cycle and takes the
+    difference of their CPU times (``time.process_time``, every thread of the process) over the difference
+    of the simulated times: the set-up of a run (model build, assembly of the start) cancels, what is left
+    is the integration's marginal cost. Median and interquartile range over ``repeats``; an untimed short
+    run first warms the compile and model caches. ``setup_s``: the short run's CPU less its share of the
+    integration (median)."""
+    full = CYCLE_PATH.trajectory(robot)
+    dt = float(full.t[1] - full.t[0])
+    short, long = (full.head(int(round(s / dt)) + 1) for s in seconds)
+    span = float(long.t[-1] - short.t[-1])
     rows = []
     with one_thread(respect_user=False):
         for choice in choices:
@@ -280,22 +287,23 @@ def cost(robot: Robot, choices, repeats: int = COST_REPEATS, seconds: float = CO
             if options is None:
                 continue
             options = _with(options, estimate=False)
-            _run(choice, robot, trajectory, options)  # untimed: model and compile caches warm
+            first = _run(choice, robot, short, options)  # untimed: model and compile caches warm
             per_second, setup = [], []
-            for _ in range(repeats):
-                result, status, message, _cpu = _run(choice, robot, trajectory, options)
-                if result is None:
+            for _ in range(repeats if first[0] is not None else 0):
+                a = _run(choice, robot, short, options)
+                b = _run(choice, robot, long, options)
+                if a[0] is None or b[0] is None:
                     break
-                per_second.append(result.solve_seconds / simulated)
-                setup.append(result.setup_seconds)
+                per_second.append((b[3] - a[3]) / span)
+                setup.append(a[3] - per_second[-1] * float(short.t[-1] - short.t[0]))
             q = np.percentile(per_second, [25, 75]) if per_second else (np.nan, np.nan)
-            rows.append({"choice": str(choice), "step": default_step(options), "simulated_s": simulated,
+            rows.append({"choice": str(choice), "step": default_step(options), "simulated_s": span,
                          "repeats": len(per_second),
-                         "s_per_simulated_s": statistics.median(per_second) if per_second else np.nan,
+                         "cpu_s_per_simulated_s": statistics.median(per_second) if per_second else np.nan,
                          "iqr_low": float(q[0]), "iqr_high": float(q[1]),
-                         "setup_s": statistics.median(setup) if setup else np.nan})
-    return pd.DataFrame(rows, columns=["choice", "step", "simulated_s", "repeats", "s_per_simulated_s",
-                                       "iqr_low", "iqr_high", "setup_s"])
+                         "setup_cpu_s": statistics.median(setup) if setup else np.nan})
+    return pd.DataFrame(rows, columns=["choice", "step", "simulated_s", "repeats", "cpu_s_per_simulated_s",
+                                       "iqr_low", "iqr_high", "setup_cpu_s"])
 
 
 def write_forward_study(robot: Robot, out_dir: str | Path, path: PathSpec = CYCLE_PATH, steps=None,
@@ -316,8 +324,9 @@ def write_forward_study(robot: Robot, out_dir: str | Path, path: PathSpec = CYCL
                 "steps": {k: list(v) for k, v in (FORWARD_STEPS if steps is None else steps).items()},
                 "free_swing_seconds": swing_seconds, "targets": TARGETS,
                 "energy_note": "E = T + U of the reference's mass model evaluated on each engine's theta, omega",
-                "cost_note": f"timings: integration wall time per simulated second at the default step, "
-                             f"estimate off, median of {cost_repeats} runs of {COST_SECONDS} s, BLAS one thread",
+                "cost_note": f"timings: CPU seconds of the integration per simulated second at the default step, "
+                             f"estimate off, runs of {COST_SECONDS[0]} and {COST_SECONDS[1]} s differenced, median of "
+                             f"{cost_repeats}, BLAS one thread",
                 "cpu_seconds": time.process_time() - start, "robot": robot.to_dict(),
                 "provenance": provenance(study_packages())}
     with atomic_paths(folder.cycle_samples, folder.cycle, folder.convergence, folder.energy, folder.cost,
