@@ -102,10 +102,11 @@ FORWARD_CHOICES = ("loop-closure:mode=forward", "pinocchio", "pinocchio:mode=for
                    "mujoco:mode=forward,drive=arms", "exudyn:mode=forward")
 #: The forward study's error against the step (``delta-study forward``): the steps of each engine with a
 #: step option (s), on the cycle's 1 ms samples (every sample interval takes an even number of steps, so
-#: 5e-4 s is the coarsest); Exudyn's three (~1.2 ms of CPU per generalized-alpha step) keep the study
-#: within its time budget.
+#: 5e-4 s is the coarsest); three for Exudyn (~1.2 ms of CPU per generalized-alpha step) and the simplified
+#: model (~0.3 ms per RK4 step, Newton on its 63 rows at every stage) keep the study within its time budget.
 FORWARD_STEPS = {"loop-closure": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5), "pinocchio": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5),
-                 "mujoco": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5), "exudyn": (5e-4, 2.5e-4, 1.25e-4)}
+                 "mujoco": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5), "exudyn": (5e-4, 2.5e-4, 1.25e-4),
+                 "simplified": (5e-4, 2.5e-4, 1.25e-4)}
 #: The free swing of the energy check: zero torques from rest at home for this long (s); from home the
 #: robot falls to its stretched boundary (an arm aligned with its forearms) at about 0.34 s.
 FREE_SWING_SECONDS = 0.3

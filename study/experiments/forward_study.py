@@ -57,7 +57,7 @@ FORWARD_OPTIONS = {"loop-closure": ("study.delta.forward", "ForwardOptions"),
                    "pinocchio": ("study.pipelines.pinocchio.pipeline", "PinocchioOptions"),
                    "mujoco": ("study.pipelines.mujoco.options", "Options"),
                    "exudyn": ("study.pipelines.exudyn.pipeline", "Options"),
-                   "simplified": ("study.pipelines.simplified.pipeline", "ForwardOptions")}
+                   "simplified": ("study.pipelines.simplified.forward", "ForwardSettings")}
 
 #: What the engines can reach open loop under the reference torques (rad, and rate error as a fraction of
 #: the chain's peak rate): the accuracy figures of the forward-dynamics issue, per pipeline.
