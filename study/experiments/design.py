@@ -103,7 +103,7 @@ FORWARD_CHOICES = ("loop-closure:mode=forward", "pinocchio", "pinocchio:mode=for
 #: The forward study's error against the step (``delta-study forward``): the steps of each engine with a
 #: step option (s), on the cycle's 1 ms samples (every sample interval takes an even number of steps, so
 #: 5e-4 s is the coarsest); three for Exudyn (~1.2 ms of CPU per generalized-alpha step) and the simplified
-#: model (~0.3 ms per RK4 step, Newton on its 63 rows at every stage) keep the study within its time budget.
+#: model (~0.6 ms per RK4 step, Newton on its 63 rows at every stage) keep the study within its time budget.
 FORWARD_STEPS = {"loop-closure": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5), "pinocchio": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5),
                  "mujoco": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5), "exudyn": (5e-4, 2.5e-4, 1.25e-4),
                  "simplified": (5e-4, 2.5e-4, 1.25e-4)}
