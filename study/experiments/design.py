@@ -100,16 +100,6 @@ PAYLOADS = (0.0, 2.0)
 #: its rods), and Pinocchio's inverse dynamics, a fourth formulation of the torques.
 FORWARD_CHOICES = ("loop-closure:mode=forward", "pinocchio", "pinocchio:mode=forward",
                    "mujoco:mode=forward,drive=arms", "exudyn:mode=forward")
-#: The forward study's error against the step (``delta-study forward``): the steps of each engine with a
-#: step option (s), on the cycle's 1 ms samples (every sample interval takes an even number of steps, so
-#: 5e-4 s is the coarsest); three for Exudyn (~1.2 ms of CPU per generalized-alpha step) and the simplified
-#: model (~0.6 ms per RK4 step, Newton on its 63 rows at every stage) keep the study within its time budget.
-FORWARD_STEPS = {"loop-closure": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5), "pinocchio": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5),
-                 "mujoco": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5), "exudyn": (5e-4, 2.5e-4, 1.25e-4),
-                 "simplified": (5e-4, 2.5e-4, 1.25e-4)}
-#: The free swing of the energy check: zero torques from rest at home for this long (s); from home the
-#: robot falls to its stretched boundary (an arm aligned with its forearms) at about 0.34 s.
-FREE_SWING_SECONDS = 0.3
 
 PRESETS = {
     "report": Preset("report", (
@@ -161,6 +151,16 @@ CONVERGENCE_DTS = (5e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)  # s: trajectory sample inter
 #: MuJoCo's native stepping against its own timestep inside the 1 ms sample (divisors of it), s.
 MUJOCO_TIMESTEPS = (1e-3, 5e-4, 2.5e-4, 1.25e-4)
 MUJOCO_TIMESTEP_VARIANT = {"method": "native"}
+#: The forward study's error against the step (``delta-study forward``): the steps of each engine with a
+#: step option (s), on the cycle's 1 ms samples (every sample interval takes an even number of steps, so
+#: 5e-4 s is the coarsest); three for Exudyn (~1.2 ms of CPU per generalized-alpha step) and the simplified
+#: model (~0.6 ms per RK4 step, Newton on its 63 rows at every stage) keep the study within its time budget.
+FORWARD_STEPS = {"loop-closure": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5), "pinocchio": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5),
+                 "mujoco": (5e-4, 2.5e-4, 1.25e-4, 6.25e-5), "exudyn": (5e-4, 2.5e-4, 1.25e-4),
+                 "simplified": (5e-4, 2.5e-4, 1.25e-4)}
+#: The free swing of the energy check: zero torques from rest at home for this long (s); from home the
+#: robot falls to its stretched boundary (an arm aligned with its forearms) at about 0.34 s.
+FREE_SWING_SECONDS = 0.3
 
 #: The variant of the simplified model the deviation maps draw (a diagnostic: it states no accuracy).
 DEVIATION_PIPELINE = "simplified"
