@@ -55,4 +55,4 @@ def caption(data: dict) -> str:
     return (f"**Figure 17.** Arm-angle error of each forward engine against the reference motion on the 0.5 s "
             f"cycle under the reference torques, open loop; dotted: each engine's accuracy figure. "
             f"{data['within']} of {data['engines']} engines stay within theirs; the largest error is "
-            f"{fmt(worst[1])} rad ({worst[0]}).")
+            f"{fmt(worst[1])} rad ({worst[0].partition(':')[0]}).")

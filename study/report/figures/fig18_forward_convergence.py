@@ -65,8 +65,8 @@ def make(results: Path, out: Path) -> dict:
 def caption(data: dict) -> str:
     orders = ", ".join(f"{_pipeline(c)} {v:.2f}" for c, v in data["orders"].items())
     drift = ", ".join(f"{_pipeline(c)} {fmt(v)}" for c, v in data["drift"].items())
-    linear = (f" Dashed: exact dynamics, torque linear between step ends ({fmt(data['linear_torque'][max(data['linear_torque'])])} "
-              f"rad at {1e3 * max(data['linear_torque']):g} ms)." if data.get("linear_torque") else "")
-    return (f"**Figure 18.** Left: arm-angle error on the cycle against each engine's step, observed orders "
-            f"{orders}.{linear} Right: free-swing energy drift (J, reference's energy on each engine's "
-            f"motion): {drift}.")
+    coarsest = max(data["linear_torque"]) if data.get("linear_torque") else None
+    linear = (f" Dashed: exact dynamics, torque linear between step ends ({fmt(data['linear_torque'][coarsest])} "
+              f"rad at {1e3 * coarsest:g} ms)." if coarsest else "")
+    return (f"**Figure 18.** Left: cycle arm-angle error against the step; orders {orders}.{linear} Right: "
+            f"free-swing energy drift (J, reference's energy function): {drift}.")
