@@ -4,6 +4,7 @@
 the reference's energy, the figures and the section quote the tables."""
 
 import math
+import shutil
 from dataclasses import replace
 
 import numpy as np
@@ -195,3 +196,24 @@ def test_bad_robot_is_one_line_and_no_file(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "missing.toml" in err[0]
     assert not out.exists()
+
+
+def test_an_engine_that_misses_its_figure_is_named_with_its_numbers(study, tmp_path):
+    # the same tables with the reference's figure set below its own measured error: the answer says it
+    # does not reproduce the cycle within it, and the section quotes its error and its step study
+    copy = tmp_path / "results"
+    shutil.copytree(study, copy)
+    folder = ResultsDir(copy).forward
+    cycle = read(folder.cycle)
+    row = cycle.index[cycle.pipeline == "loop-closure"][0]
+    cycle.loc[row, "target_theta"] = 0.1 * cycle.loc[row, "max_theta_error"]
+    cycle.to_csv(folder.cycle, index=False)
+    answer = forward_section.answer(copy)[0]
+    assert f"loop closure does not ({fmt(cycle.loc[row, 'max_theta_error'])} rad" in answer
+    lines = forward_section.section(copy, {})
+    convergence = read(folder.convergence)
+    finest = convergence[(convergence.pipeline == "loop-closure") & (convergence.kind == "engine")].step.idxmin()
+    why = next(line for line in lines if line.startswith("- loop closure:"))
+    assert fmt(cycle.loc[row, "max_theta_error"]) in why
+    assert fmt(convergence.loc[finest, "max_theta_error"]) in why
+    assert "No engine misses" not in " ".join(lines)
