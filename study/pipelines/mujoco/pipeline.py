@@ -22,7 +22,7 @@ from study.pipelines.mujoco.forward import run_forward
 from study.pipelines.mujoco.options import Options
 from study.pipelines.mujoco.rig import build, constraint_residual, run_platform
 from study.pipelines.result import PipelineResult
-from study.pipelines.spec import MODES, Accuracy, PipelineSpec, mode_quantities, relative
+from study.pipelines.spec import MODES, Accuracy, PipelineSpec, Style, mode_quantities, relative
 
 __all__ = ["Options", "VARIANTS", "SPEC", "run", "describe", "stated_accuracy"]
 
@@ -143,9 +143,9 @@ FORWARD_ACCURACY = Accuracy(abs_theta=1e-4, rel_omega=1e-3, rel_alpha=1e-3)
 def stated_accuracy(variant) -> Accuracy:
     """What ``status == "ok"`` promises per variant (``Options`` defaults).
 
-    drive=platform: what its indicator checks (issues 5 and 11): soft constraints stepped at 1 ms, qacc
+    drive=platform: what its indicator checks: soft constraints stepped at 1 ms, qacc
     read out; alpha within 1e-3 of the chain's peak (measured 2e-5 to 8e-5). drive=arms adds tau within
-    1e-3 of the chain's peak (issue 12; measured: projected 4e-12, the tracking simulation 2e-5 to 3e-4 at
+    1e-3 of the chain's peak (measured: projected 4e-12, the tracking simulation 2e-5 to 3e-4 at
     1 ms samples, models/mujoco/README.md).
     """
     options = Options()
@@ -161,6 +161,11 @@ def stated_accuracy(variant) -> Accuracy:
 
 SPEC = PipelineSpec(
     name="mujoco", run=run, describe=describe, variants=VARIANTS, label="MuJoCo", colour="tab:green",
+    marker="^", styles={"drive=arms": Style("#006d2c", "v"), "drive=arms,method=projected": Style("#98df8a", "o"),
+                        "rods=false": Style("#556b2f", "s"), "drive=arms,mode=forward": Style("#32cd32", "P")},
+    # projected with the arms driven: theta, omega, alpha are the command's (the reference's), not computed
+    from_reference=lambda variant: (("theta", "omega", "alpha") if variant.get("drive") == "arms"
+                                    and variant.get("method") == "projected" else ()),
     summary="an MJCF Delta with equality constraints, in MuJoCo",
     # tau: drive=arms only (drive=platform has no masses: its tau stays None, its torque metrics NaN)
     quantities=("theta", "omega", "alpha", "tau"), packages=("mujoco",),
