@@ -22,6 +22,7 @@ import pandas as pd
 from study.experiments.forward_study import energy_summary
 from study.paths import ResultsDir
 from study.pipelines import get_spec
+from study.report.figures import table_markdown
 from study.report.figures.common import fmt
 
 #: The two figures of the section, by their names in ``FIGURES``.
@@ -124,7 +125,8 @@ def section(results: Path, figures: dict) -> list[str]:
     for name in FIGURE_NAMES:
         info = figures.get(name, {})
         if "paths" in info:
-            lines += [f"![{name}](figures/{Path(info['paths'][0]).name})", "", info["caption"], ""]
+            lines += [f"![{name}](figures/{Path(info['paths'][0]).name})", "", info["caption"], "",
+                      *table_markdown(info.get("table"))]
         else:
             lines += [f"- `{name}`: not drawn ({info.get('missing', 'not made')}).", ""]
     missed = [r for r in cycle.itertuples() if not _within(r)]

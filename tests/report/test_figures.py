@@ -21,6 +21,7 @@ from study.experiments import convergence as convergence_step
 from study.experiments.bench import bench
 from study.experiments.cases import PipelineChoice, build_cases, line_paths
 from study.experiments.design import STUDY_CHOICES, TORQUE_CHOICES
+from study.experiments.forward_study import write_forward_study
 from study.experiments.maps import MapOptions, compute_maps
 from study.experiments.paper_path import CYCLE_CHOICES, PAPER_PATH_CHOICES, write_paper_data
 from study.experiments.sweep import sweep
@@ -46,7 +47,8 @@ MAX_CAPTION_WORDS = 60
 
 
 def build_small_results(robot, results):
-    """Every input of every figure, small: sweep, paper path and cycle, maps, dt convergence and a bench."""
+    """Every input of every figure, small: sweep, paper path and cycle, maps, dt convergence, a bench and the
+    forward study."""
     parse = PipelineChoice.parse
     cases = build_cases([parse(c) for c in SWEEP_CHOICES], line_paths([30.0, 45.0], [20.0, 45.0], duration=0.03))
     cases += build_cases([parse(c) for c in TORQUE_SMALL],
@@ -64,6 +66,11 @@ def build_small_results(robot, results):
     short = PathSpec(duration=0.01).trajectory(robot)
     timing = bench(robot, short, ["loop-closure", "simplified"], repeats=1, cold_compile=False)
     ResultsDir(results).bench.write_text(json.dumps(timing))
+    # the forward study on a 0.03 s line, two cheap engines, a short swing, one timing round
+    write_forward_study(robot, ResultsDir(results).forward.root,
+                        path=PathSpec(kind="line", law="cycloidal", distance=0.01, duration=0.03),
+                        steps={"loop-closure": (5e-4, 2.5e-4)}, swing_seconds=0.03, cost_repeats=1,
+                        choices=("loop-closure:mode=forward", "pinocchio:mode=forward"))
     return results
 
 

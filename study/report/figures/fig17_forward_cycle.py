@@ -9,50 +9,54 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from study.experiments.cases import PipelineChoice
 from study.paths import ResultsDir
-from study.pipelines import get_spec
-from study.report.figures.common import fmt, plt, save
+from study.report.figures.common import Series, legend_outside, plt, save
 
-#: rad: an error of exactly zero (a sample the run starts from) drawn at this floor on the log scale;
+#: rad: an error of exactly zero (the sample a run starts from) drawn at this floor on the log scale;
 #: below RK4's roundoff over the cycle (~1e-13 rad), so no measured error is lifted by it.
 FLOOR = 1e-16
 
 
-def cycle_table(results: Path) -> pd.DataFrame:
-    """One row per engine: step, max arm-angle error, max rate error over the chain's peak, the figure to
-    reach, the status (``results/forward/cycle.csv``)."""
-    table = pd.read_csv(ResultsDir(results).forward.cycle, keep_default_na=False, na_values=[""])
-    return table[["choice", "pipeline", "step", "max_theta_error", "target_theta", "max_rel_omega_error",
-                  "target_rel_omega", "status"]]
+def series_of(choice: str) -> Series:
+    """The pipeline-variant of a forward choice as the figures draw it (its spec's label and style)."""
+    parsed = PipelineChoice.parse(choice)
+    return Series.of(parsed.name, parsed.resolved())
 
 
 def make(results: Path, out: Path) -> dict:
     folder = ResultsDir(results).forward
     samples = pd.read_csv(folder.cycle_samples, keep_default_na=False, na_values=[""])
-    table = cycle_table(results)
-    fig, ax = plt.subplots(figsize=(8.5, 3.6))
-    for _, row in table.iterrows():
-        rows = samples[samples.choice == row.choice]
-        if rows.empty:
-            continue
-        worst = rows.groupby("t").theta_error.max()
-        spec = get_spec(row.pipeline)
-        ax.semilogy(worst.index, np.maximum(worst.to_numpy(), FLOOR), color=spec.colour, lw=1.1,
-                    label=f"{spec.label} (step {row.step * 1e3:g} ms)")
+    cycle = pd.read_csv(folder.cycle, keep_default_na=False, na_values=[""])
+    fig, ax = plt.subplots(figsize=(8.5, 4.2), layout="constrained")
+    rows = []
+    for row in cycle.itertuples():
+        s = series_of(row.choice)
+        drawn = samples[samples.choice == row.choice]
+        if len(drawn):
+            worst = drawn.groupby("t").theta_error.max()
+            ax.semilogy(worst.index, np.maximum(worst.to_numpy(), FLOOR), **s.kw(markevery=50))
         if np.isfinite(row.target_theta):
-            ax.axhline(row.target_theta, color=spec.colour, ls=":", lw=1.2)
+            ax.axhline(row.target_theta, color=s.style.colour, ls=":", lw=1.2, label="_figure")
+        rows.append({"pipeline-variant": s.label, "step (ms)": f"{1e3 * row.step:g}",
+                     "max abs Δθ (rad)": float(row.max_theta_error), "figure (rad)": f"{row.target_theta:g}",
+                     "max abs Δω / peak": float(row.max_rel_omega_error),
+                     "figure (of peak)": f"{row.target_rel_omega:g}", "status": row.status})
     ax.set_xlabel("t (s)")
     ax.set_ylabel("max over chains |θ − θ_ref| (rad)")
-    ax.set_title("Open loop under the reference torques: pick-and-place cycle (dotted: each engine's figure)")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
-    return {"paths": save(fig, out, "fig17_forward_cycle"), "table": table,
-            "errors": dict(zip(table.choice, table.max_theta_error)),
-            "within": int(np.sum(table.max_theta_error <= table.target_theta)), "engines": len(table)}
+    ax.set_title("Open loop under the reference torques, pick-and-place cycle (dotted: each engine's figure)")
+    legend_outside(fig, ncol=3)
+    within = int(np.sum(cycle.max_theta_error <= cycle.target_theta))
+    return {"paths": save(fig, out, "fig17_forward_cycle"), "rows": rows,
+            "errors": dict(zip(cycle.choice, cycle.max_theta_error)), "within": within, "engines": len(cycle)}
 
 
 def caption(data: dict) -> str:
-    worst = max(data["errors"].items(), key=lambda kv: kv[1] if np.isfinite(kv[1]) else np.inf)
-    return (f"**Figure 17.** Arm-angle error of each forward engine against the reference motion on the 0.5 s "
-            f"cycle under the reference torques, open loop; dotted: each engine's accuracy figure. "
-            f"{data['within']} of {data['engines']} engines stay within theirs; the largest error is "
-            f"{fmt(worst[1])} rad ({worst[0].partition(':')[0]}).")
+    return (f"**Figure 17.** Each forward engine driven open loop by the reference torques through the 0.5 s "
+            f"cycle: its arm-angle error against the reference motion, and dotted its accuracy figure. "
+            f"{data['within']} of {data['engines']} engines stay under their figure; the error of each is in "
+            f"the table.")
+
+
+def table(data: dict) -> list[dict]:
+    return data["rows"]

@@ -150,11 +150,16 @@ def test_figures_and_captions(study, tmp_path):
         data = module.make(study, tmp_path)
         png = [p for p in data["paths"] if p.endswith(".png")]
         assert png and all(open(p, "rb").read(8) == b"\x89PNG\r\n\x1a\n" for p in png)
-        assert isinstance(data["table"], pd.DataFrame) and len(data["table"]) == len(CHEAP)
         assert len(module.caption(data).split()) <= 60
+    # the tables under the figures are the study's numbers
     cycle = read(ResultsDir(study).forward.cycle)
-    data = fig17_forward_cycle.make(study, tmp_path)
-    assert data["errors"] == dict(zip(cycle.choice, cycle.max_theta_error))
+    rows = fig17_forward_cycle.table(fig17_forward_cycle.make(study, tmp_path))
+    assert [r["max abs Δθ (rad)"] for r in rows] == list(cycle.max_theta_error)
+    assert [r["status"] for r in rows] == list(cycle.status)
+    convergence = read(ResultsDir(study).forward.convergence)
+    rows = fig18_forward_convergence.table(fig18_forward_convergence.make(study, tmp_path))
+    orders = convergence.groupby("choice", sort=False).order.first()
+    assert [r["observed order"] for r in rows] == [f"{v:.2f}" for v in orders]
 
 
 def test_section_quotes_the_tables(study, tmp_path):
@@ -164,7 +169,7 @@ def test_section_quotes_the_tables(study, tmp_path):
     for name, module in (("fig17_forward_cycle", fig17_forward_cycle),
                          ("fig18_forward_convergence", fig18_forward_convergence)):
         data = module.make(study, tmp_path)
-        figures[name] = {**data, "caption": module.caption(data)}
+        figures[name] = {**data, "caption": module.caption(data), "table": module.table(data)}
     lines = forward_section.section(study, figures)
     assert lines[0] == "### Forward dynamics"
     drift = fs.energy_summary(energy).set_index("choice").max_drift_J
