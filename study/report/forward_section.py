@@ -19,11 +19,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from study.experiments.forward_study import energy_summary
+from study.experiments.forward_study import LINEAR_TORQUE_ENGINES, energy_summary
 from study.paths import ResultsDir
 from study.pipelines import get_spec
 from study.report.figures import table_markdown
 from study.report.figures.common import fmt
+from study.report.figures.fig18_forward_convergence import ON_LINE
 
 #: The two figures of the section, by their names in ``FIGURES``.
 FIGURE_NAMES = ("fig17_forward_cycle", "fig18_forward_convergence")
@@ -117,7 +118,7 @@ def section(results: Path, figures: dict) -> list[str]:
                          for c, g in convergence[convergence.kind == "engine"].groupby("choice", sort=False))
              + ", estimate off; the order is the log-log slope. Energy: a free swing from rest at home, "
              "torques zero, gravity on, over "
-             f"{energy.t.max():g} s (at 0.34 s the robot reaches its stretched boundary); E = T + U is the "
+             f"{energy.t.max():g} s (it ends before the robot falls to its stretched boundary); E = T + U is the "
              "reference's mass model evaluated on each engine's arm angles and rates, so it measures the "
              "engine's motion with the reference's energy function (a model whose masses differ shows that as "
              "drift too).", "",
@@ -135,19 +136,24 @@ def section(results: Path, figures: dict) -> list[str]:
     else:
         lines += ["No engine misses its figure on the cycle.", ""]
     linear = convergence[convergence.kind == "linear_torque"].sort_values("step")
-    engines = convergence[(convergence.kind == "engine") & convergence.pipeline.isin(("mujoco", "exudyn"))]
-    if len(linear) and len(engines):
-        pairs = []
-        for _, r in linear.iterrows():
-            same = engines[np.isclose(engines.step, r.step)]
-            if len(same):
-                pairs.append(f"{1e3 * r.step:g} ms: {fmt(r.max_theta_error)} rad against "
-                             + ", ".join(f"{_label(e.pipeline)} {fmt(e.max_theta_error)}" for e in same.itertuples()))
-        lines += ["MuJoCo's and Exudyn's second-order error is their representation of the input, not their "
-                  "integrator or constraints: both read the torque at their step ends only, linear in between, "
-                  "and the exact dynamics driven by that same piecewise-linear torque (integrated by the "
-                  "reference's RK4 at its default step) makes the same error (" + "; ".join(pairs) + ", order "
-                  f"{linear.order.iloc[0]:.2f}).", ""]
+    engines = convergence[(convergence.kind == "engine") & convergence.pipeline.isin(LINEAR_TORQUE_ENGINES)]
+    pairs, agree = [], True
+    for _, r in linear.iterrows():
+        same = engines[np.isclose(engines.step, r.step)]
+        if len(same):
+            agree &= bool(np.all(np.abs(same.max_theta_error - r.max_theta_error) <= ON_LINE * r.max_theta_error))
+            pairs.append(f"{1e3 * r.step:g} ms: {fmt(r.max_theta_error)} rad against "
+                         + ", ".join(f"{_label(e.pipeline)} {fmt(e.max_theta_error)}" for e in same.itertuples()))
+    if pairs:
+        verdict = (f"makes the same error, within {ON_LINE:.0%} at every step, so their error is that "
+                   "representation of the input, not their integrator or constraints" if agree else
+                   f"does not make the same error (more than {ON_LINE:.0%} apart at some step): their own "
+                   "integration or constraints add to it")
+        lines += ["MuJoCo and Exudyn read the torque at their step ends only, linear in between; the exact "
+                  "dynamics driven by that same piecewise-linear torque (integrated by the reference's RK4 at "
+                  f"its default step; its error falls at order {linear.order.iloc[0]:.2f} in the spacing of the "
+                  f"torque's samples) {verdict} ("
+                  + "; ".join(pairs) + ").", ""]
     if len(cost):
         lines += ["Cost (timings of this machine, not results: CPU seconds of the integration per simulated "
                   "second at the default step without the estimate, the set-up cancelled by differencing two run "
