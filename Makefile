@@ -47,6 +47,7 @@ report: sweep maps
 	# the report reads no cold-compile time: the bench skips that subprocess (~50 s) here
 	$(CLI) bench --no-cold-compile --out results/bench.json
 	$(CLI) design
+	$(CLI) forward
 	$(CLI) report
 	$(CLI) html
 
@@ -73,6 +74,6 @@ baseline: setup
 	$(CLI) baseline --jobs $(JOBS) --reason "$(REASON)"
 
 clean:
-	rm -rf results/sweep results/paper results/maps results/convergence results/design results/regress results/regress-* \
-		results/bench.json report/figures/*.svg report/index.html .pytest_cache
+	rm -rf results/sweep results/paper results/maps results/convergence results/design results/forward results/regress \
+		results/regress-* results/bench.json report/figures/*.svg report/index.html .pytest_cache
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -414,7 +414,8 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
               "rows are its 12 connect constraints of 3 rows each; its rods are a hinge plus a connect.", ""]
     lines += _masses()
     lines += ["## Figures", ""]
-    lines += _figure_sections(figures)
+    # the forward section shows its own figures where it speaks of them; every other figure is listed here
+    lines += _figure_sections({k: v for k, v in figures.items() if k not in forward_section.FIGURE_NAMES})
     lines += ["## Provenance", "", "```json", json.dumps(provenance(study_packages()), indent=2),
               "```", "", f"Sweep manifest: `results/sweep/manifest.json` (code fingerprints "
               f"{data.manifest.get('code_fingerprints')}, date {data.manifest['provenance']['date']})."]
