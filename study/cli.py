@@ -380,14 +380,6 @@ def cmd_run(args) -> int:
     return _write_run(args, result, robot, out_csv, out_json)
 
 
-#: The options object of each pipeline with a forward mode (module, class), for ``simulate``.
-FORWARD_OPTIONS = {"loop-closure": ("study.delta.forward", "ForwardOptions"),
-                   "pinocchio": ("study.pipelines.pinocchio.pipeline", "PinocchioOptions"),
-                   "mujoco": ("study.pipelines.mujoco.options", "Options"),
-                   "exudyn": ("study.pipelines.exudyn.pipeline", "Options"),
-                   "simplified": ("study.pipelines.simplified.forward", "ForwardSettings")}
-
-
 def _forward_replace(options, **changes):
     """``replace`` on a forward run's settings: the options themselves, or their ``forward`` part (the
     engines whose options serve both modes)."""
@@ -399,12 +391,10 @@ def _forward_replace(options, **changes):
 
 def cmd_simulate(args) -> int:
     """``run`` in mode=forward with the torques of ``--torque`` (the reference's or a file's)."""
-    import importlib
-
     from study.delta.forward import read_torque_csv
     from study.experiments.cases import parse_variants
     from study.io import check_output
-    from study.pipelines import get_spec, run_pipeline
+    from study.pipelines import get_spec, pipeline_names, run_pipeline
 
     if not args.out.endswith(".csv"):
         raise StudyError(f"--out must name a .csv file, got {args.out!r}")
@@ -412,12 +402,11 @@ def cmd_simulate(args) -> int:
     for target in (out_csv, out_json):
         check_output(target)
     spec = get_spec(args.pipeline)
-    if "forward" not in spec.variants.get("mode", ()) or args.pipeline not in FORWARD_OPTIONS:
-        with_forward = ", ".join(FORWARD_OPTIONS)
+    if "forward" not in spec.variants.get("mode", ()) or spec.forward_options is None:
+        with_forward = ", ".join(n for n in pipeline_names() if get_spec(n).forward_options is not None)
         raise StudyError(f"pipeline {args.pipeline!r} has no forward mode (pipelines with one: {with_forward})")
     variant = {**parse_variants(args.variant), "mode": "forward"}  # a key given twice is refused
-    module, name = FORWARD_OPTIONS[args.pipeline]
-    options = getattr(importlib.import_module(module), name)()
+    options = spec.forward_options()
     if args.step is not None:
         if not (args.step > 0 and math.isfinite(args.step)):
             raise StudyError(f"--step must be a positive number of seconds, got {args.step!r}")

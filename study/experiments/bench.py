@@ -1,6 +1,6 @@
 """``delta-study bench``: cost per trajectory sample of each pipeline, measured in one run.
 
-Method (issue 14). Every case (a pipeline, or a pipeline with variant overrides, ``simplified:solver=lu``)
+Method. Every case (a pipeline, or a pipeline with variant overrides, ``simplified:solver=lu``)
 is run once untimed first: that run's wall time, including building the model and, for ``solver=block``,
 loading or compiling the numba kernels, is reported apart as ``first_run_s``. Then ``repeats`` rounds
 run every case once each, the order rotated from round to round, with the bare ``numpy.linalg.solve`` of a

@@ -82,15 +82,15 @@ def preset_cases(name: str, robots, max_cases: int = MAX_CASES) -> list[Case]:
     return [c for robot in robots for c in PRESETS[name].cases(robot, max_cases=max_cases)]
 
 
-#: The rest-to-rest line of the acceleration study (issue 11): 0.2 m in 0.25 s, cycloidal.
+#: The rest-to-rest line of the acceleration study: 0.2 m in 0.25 s, cycloidal.
 REST_TO_REST = dict(law="cycloidal", distance=0.2, duration=0.25)
 #: The pick-and-place test cycle (25 mm up, 305 mm across, 25 mm down and back) in 0.5 s from home:
 #: peak acceleration 76 m/s^2 (0.25 s would ask 303 m/s^2, beyond a real Delta of this size).
 CYCLE = dict(kind="cycle", law="cycloidal", duration=0.5)
-#: The acceleration study (issue 11): each pipeline's default on rest-to-rest motions (the diagnostic
+#: The acceleration study: each pipeline's default on rest-to-rest motions (the diagnostic
 #: variants tell their story on the paper's constant-speed lines).
 MOTION_CHOICES = ("loop-closure", "simplified", "exudyn", "mujoco")
-#: The torque study: the torque pipelines with and without a 2 kg payload (issue 12); MuJoCo's tracking
+#: The torque study: the torque pipelines with and without a 2 kg payload; MuJoCo's tracking
 #: simulation runs on the paper step's cycle only (results/paper/cycle_samples.csv).
 TORQUE_CHOICES = ("loop-closure", "simplified", "simplified:rod_mass=ignored", "exudyn",
                   "mujoco:drive=arms,method=projected", "lumped-mass", "lumped-mass:split=two-thirds")

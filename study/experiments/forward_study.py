@@ -30,7 +30,6 @@ Four measurements, each of every forward choice of the study (``design.FORWARD_C
 
 from __future__ import annotations
 
-import importlib
 import statistics
 import time
 from dataclasses import replace
@@ -48,17 +47,10 @@ from study.experiments.cases import PipelineChoice
 from study.experiments.design import CYCLE_PATH, FORWARD_CHOICES, FORWARD_STEPS, FREE_SWING_SECONDS
 from study.io import atomic_paths, dump_csv, dump_json
 from study.paths import ForwardDir
-from study.pipelines import run_pipeline, study_packages
+from study.pipelines import get_spec, run_pipeline, study_packages
 from study.provenance import provenance
 
 #: The options object of each pipeline with a forward mode (module, class); the engines whose options serve
-#: both modes keep the forward settings in a nested ``forward`` object (``_with``).
-FORWARD_OPTIONS = {"loop-closure": ("study.delta.forward", "ForwardOptions"),
-                   "pinocchio": ("study.pipelines.pinocchio.pipeline", "PinocchioOptions"),
-                   "mujoco": ("study.pipelines.mujoco.options", "Options"),
-                   "exudyn": ("study.pipelines.exudyn.pipeline", "Options"),
-                   "simplified": ("study.pipelines.simplified.forward", "ForwardSettings")}
-
 #: What the engines can reach open loop under the reference torques (rad, and rate error as a fraction of
 #: the chain's peak rate): the accuracy figures of the forward-dynamics issue, per pipeline.
 TARGETS = {"loop-closure": (1e-10, 1e-9), "pinocchio": (1e-9, 1e-8), "simplified": (1e-8, 1e-7),
@@ -83,14 +75,10 @@ def forward_choices(choices=FORWARD_CHOICES) -> list[PipelineChoice]:
 
 
 def default_options(name: str):
-    """The default options object of pipeline ``name``'s forward mode; None when it is not known here."""
-    if name not in FORWARD_OPTIONS:
-        return None
-    module, cls = FORWARD_OPTIONS[name]
-    try:
-        return getattr(importlib.import_module(module), cls)()
-    except (ImportError, AttributeError):
-        return None
+    """The default options object of pipeline ``name``'s forward mode (its spec's ``forward_options``);
+    None when it has none."""
+    factory = get_spec(name).forward_options
+    return factory() if factory is not None else None
 
 
 def _with(options, **changes):

@@ -120,6 +120,12 @@ def describe(robot: Robot, variant: dict) -> dict:
             "note": "closed form: one loop-closure equation per chain, tangent half-angle solution"}
 
 
+
+def _forward_options():
+    from study.delta.forward import ForwardOptions  # with its compiled kernels: only when asked for
+    return ForwardOptions()
+
+
 SPEC = PipelineSpec(
     name="loop-closure", run=run, describe=describe, variants=VARIANTS, label="loop closure", colour="black",
     # the reference is drawn black and dashed, no marker; its forward dynamics in a colour of its own
@@ -139,4 +145,5 @@ SPEC = PipelineSpec(
     tolerances=lambda variant: (absolute(theta=1e-12, omega=1e-10, alpha=1e-8, tau=1e-10, residual=1e-12)
                                 if variant.get("mode") == "forward" else
                                 absolute(theta=1e-12, omega=1e-11, alpha=1e-10, tau=1e-10, residual=1e-12)),
+    forward_options=_forward_options,
 )

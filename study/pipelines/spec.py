@@ -237,6 +237,10 @@ class PipelineSpec:
         pipeline does not define.
     needs_inertia : bool
         It refuses a robot without a mass model (a torque-only pipeline).
+    forward_options : callable or None
+        For a pipeline with ``mode=forward``: makes the options object its forward runs take (``delta-study
+        simulate`` and the forward study change its step or torque source: the object itself or its
+        ``forward`` part); None without a forward mode.
     from_reference : tuple of str or callable
         The quantities (of ``quantities``) a variant does not compute but takes from the closed form or
         the command it is driven by, or a function of the resolved variant returning them: comparing them
@@ -262,6 +266,7 @@ class PipelineSpec:
     check: Callable[[Mapping[str, str]], None] | None = None
     needs_inertia: bool = False
     from_reference: tuple[str, ...] | Callable[[Mapping[str, str]], tuple[str, ...]] = ()
+    forward_options: Callable[[], object] | None = None
 
     def __post_init__(self) -> None:
         unknown = set(self.quantities) - set(QUANTITIES)

@@ -291,4 +291,5 @@ SPEC = PipelineSpec(
     variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")), check=_check,
     sources=("study/pipelines/exudyn", "study/delta/forward.py"),
     accuracy=_accuracy, tolerances=_tolerances,
+    forward_options=Options,
 )

@@ -176,4 +176,5 @@ SPEC = PipelineSpec(
     accuracy=stated_accuracy,
     # a soft-constraint time stepper: errors move with the engine's solver details; 5 % with a floor
     tolerances=lambda variant: relative(5e-2, 1e-7),
+    forward_options=Options,
 )

@@ -417,4 +417,5 @@ SPEC = PipelineSpec(
     tolerances=lambda variant: (absolute(theta=1e-12, omega=1e-11, alpha=1e-9, tau=1e-9, residual=1e-12)
                                 if variant.get("mode", "inverse") == "inverse" else
                                 absolute(theta=1e-11, omega=1e-10, alpha=1e-8, tau=1e-9, residual=1e-11)),
+    forward_options=PinocchioOptions,
 )

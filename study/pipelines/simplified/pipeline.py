@@ -391,6 +391,12 @@ def _tolerances(variant: dict):
     return out
 
 
+
+def _forward_options():
+    from study.pipelines.simplified.forward import ForwardSettings  # with its compiled kernels: when asked for
+    return ForwardSettings()
+
+
 SPEC = PipelineSpec(
     name=NAME, run=run, describe=describe, variants=VARIANTS, label="simplified (ours)", colour="tab:blue",
     marker="o", styles={
@@ -409,4 +415,5 @@ SPEC = PipelineSpec(
     variant_quantities=mode_quantities(("theta", "omega", "alpha", "tau")), packages=("scipy",),
     sources=("study/pipelines/simplified", "study/delta/forward.py", "study/delta/dynamics.py"),
     accuracy=_accuracy, tolerances=_tolerances, check=check_combination,
+    forward_options=_forward_options,
 )
