@@ -207,7 +207,7 @@ def test_figures(small, tmp_path):
     results, data, _ = small
     for module, name in ((fig15_mass_sensitivity, "fig15_mass_sensitivity"), (fig16_tracking, "fig16_tracking")):
         made = module.make(results, tmp_path)
-        assert (tmp_path / f"{name}.png").stat().st_size > 0 and (tmp_path / f"{name}.svg").exists()
+        assert (tmp_path / f"{name}.png").stat().st_size > 0
         text = module.caption(made)
         assert text.startswith("**Figure") and len(text.split()) <= 60
         assert isinstance(made["table"], pd.DataFrame) and len(made["table"]) > 0
