@@ -12,7 +12,8 @@ cheap (no pandas, no engine)::
 __version__ = "0.1.0"
 
 #: Names re-exported from ``study.api`` (PEP 562: imported when first asked for).
-_API = ("load_robot", "path", "run", "compare", "validate", "pipeline_names", "pipeline_spec", "Validation")
+_API = ("load_robot", "path", "run", "compare", "validate", "control", "size", "pipeline_names", "pipeline_spec",
+        "Validation")
 
 __all__ = [*_API, "__version__"]
 

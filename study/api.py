@@ -12,6 +12,9 @@ per-chain metrics)::
     reference = run("loop-closure", robot, line)
     print(compare(result, reference)[["chain", "max_abs_omega_error", "rel_max_omega_error"]])
     samples = result.to_frame()                          # tidy: one row per sample and chain, SI units
+    loop = control(robot, path(kind="cycle", duration=0.5), model="simplified:rod_mass=ignored",
+                   model_error={"forearm_mass": 0.2})       # closed loop: loop.summary(), loop.to_frame()
+    print(size(robot, path(kind="cycle", duration=0.5)))   # peak and RMS torque, speed, power per model
 
 Every value is SI (m, rad, s, rad/s, N m) except the plan and elevation angles of a ``PathSpec``, which are
 degrees as on the command line. Every error the user can fix is a ``study.errors.StudyError`` with a
@@ -37,7 +40,8 @@ if TYPE_CHECKING:  # for annotations only: importing them costs pandas
     from study.pipelines.result import PipelineResult
     from study.pipelines.spec import PipelineSpec
 
-__all__ = ["load_robot", "path", "run", "compare", "validate", "pipeline_names", "pipeline_spec", "Validation"]
+__all__ = ["load_robot", "path", "run", "compare", "validate", "control", "size", "pipeline_names", "pipeline_spec",
+           "Validation"]
 
 
 
@@ -267,6 +271,30 @@ def validate(robot, trajectory=None, pipeline: str = "simplified", *, options=No
     comparison = compare_with_reference(robot, trajectory, choice.name, {**dict(choice.overrides), **variant},
                                         options=options, record=False)
     return Validation(comparison.result, comparison.reference, comparison.metrics)
+
+
+def control(robot, trajectory, *, model: str = "reference", law: str = "computed-torque", plant: str = "reference",
+            model_error: dict[str, float] | None = None, payload: float = 0.0, options=None):
+    """Closed-loop control along ``trajectory`` (``delta-study control``): a 1 kHz zero-order-hold
+    controller whose model is ``model`` (``reference``, ``simplified[:rod_mass=...]``,
+    ``lumped-mass[:split=...]``, ``gravity``, ``none``) driving ``plant`` (``reference`` or ``pinocchio``).
+    ``model_error``: mass key of ``[inertia]`` -> relative change (0.2 = +20 %) in the controller's model
+    only; ``payload`` (kg) on the plant only; ``options`` a ``study.experiments.control.ControlOptions``.
+    Returns a ``ControlResult`` (tracking errors per sample and chain, ``summary()``, ``to_frame()``)."""
+    from study.experiments import control as ctl
+
+    robot = _robot(robot)
+    return ctl.simulate(robot, _trajectory(robot, trajectory), model, law, options, model_error, payload, plant)
+
+
+def size(robot, trajectory) -> "pd.DataFrame":
+    """Motor sizing along ``trajectory`` (``delta-study size``): per model and chain the signed peak and
+    RMS torque (N m), peak arm speed (rad/s) and peak power (W), and each model's signed error against
+    the reference's (over = conservative)."""
+    from study.experiments.sizing import demands
+
+    robot = _robot(robot)
+    return demands(robot, _trajectory(robot, trajectory))
 
 
 def pipeline_names() -> list[str]:

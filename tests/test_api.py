@@ -11,7 +11,7 @@ import pytest
 
 import study
 from study import compare, load_robot, path, pipeline_names, pipeline_spec, run, validate
-from study.errors import ParameterError, UnreachableError, VariantError
+from study.errors import ParameterError, StudyError, UnreachableError, VariantError
 from study.paths import DEFAULT_ROBOT
 from study.pipelines import REFERENCE
 from study.delta.trajectory import PathSpec, Trajectory
@@ -53,7 +53,8 @@ def test_exports_are_the_api():
     # function ``pipelines`` as soon as any module imported the registry): no export may share a name with one.
     submodules = {m.name for m in pkgutil.iter_modules(study.__path__)}
     assert not submodules & set(study.__all__)
-    for name in ("load_robot", "path", "run", "compare", "validate", "pipeline_names", "pipeline_spec"):
+    for name in ("load_robot", "path", "run", "compare", "validate", "control", "size", "pipeline_names",
+                 "pipeline_spec"):
         assert getattr(study, name) is getattr(api, name)
         assert getattr(api, name).__doc__  # documented
     with pytest.raises(AttributeError):
@@ -177,3 +178,30 @@ def test_errors_are_study_errors(robot):
     a, b = run("loop-closure", robot, path(**SHORT)), run("loop-closure", robot, path(duration=0.03))
     with pytest.raises(ParameterError, match="same times"):
         compare(a, b)
+
+
+def test_control_and_size_are_the_experiments(robot):
+    # The API's control is the closed loop of study.experiments.control on the same inputs: with the exact
+    # model on the reference plant along 0.1 s of the paper's line the loop tracks below 1e-6 m (the
+    # exact-model loop's test), and a +20 % forearm mass in the
+    # controller makes it measurably worse (more than 10x: the model error dominates the hold's error).
+    # The paper's constant-speed line: its smooth torques leave the 1 kHz hold far below 1e-6 m (a cycloidal
+    # 0.05 m in 0.1 s, 31 m/s^2, leaves 1.2e-5 m: the hold's own error there, not a bug).
+    from study import control, path, size
+
+    line = path(duration=0.1)
+    exact = control(robot, line)
+    wrong = control(robot, line, model_error={"forearm_mass": 0.2})
+    error = lambda r: float(np.max(np.linalg.norm(r.P - r.P_d, axis=1)))  # noqa: E731
+    assert exact.status == "ok" and error(exact) < 1e-6
+    assert error(wrong) > 10 * error(exact)
+    with pytest.raises(StudyError, match="model error key"):
+        control(robot, line, model_error={"motor_mass": 0.2})
+    # size: the reference's row has no error; the simplified model with its rods lumped is the reference's
+    # mass model in another formulation (peak torque within 1e-9 of it)
+    demands = size(robot, line)
+    assert set(demands.columns) >= {"model", "chain", "peak_tau", "peak_tau_error"}
+    reference = demands[demands.model == "reference"]
+    assert np.all(reference.peak_tau_error == 0.0)
+    lumped = demands[demands.model == "simplified:rod_mass=lumped"]
+    assert np.all(np.abs(lumped.peak_tau_error) < 1e-9)
