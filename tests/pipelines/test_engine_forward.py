@@ -141,7 +141,7 @@ def test_exudyn_forward_reproduces_the_reference_motion_and_its_power_on_a_line(
 
 def test_exudyn_forward_beyond_its_promise_is_not_ok(robot):
     pytest.importorskip("exudyn")
-    from study.pipelines.exudyn.forward import ForwardSettings
+    from study.pipelines.exudyn.model import ForwardSettings
     from study.pipelines.exudyn.pipeline import Options
 
     # a fast 0.1 s line at 5e-4 s steps (1e-3 s for the estimate): 3.6e-5 rad off (measured), beyond 1e-6
@@ -161,7 +161,7 @@ def test_exudyn_forward_on_the_cycle_steps_onto_the_breaks(robot):
     Steps straddling the law's breaks (the torque's kinks) gave 3.4e-3 rad at 1e-3 s; ending on them, the
     error is second order."""
     pytest.importorskip("exudyn")
-    from study.pipelines.exudyn.forward import ForwardSettings
+    from study.pipelines.exudyn.model import ForwardSettings
     from study.pipelines.exudyn.pipeline import Options
 
     trajectory = pick_and_place_cycle(robot, duration=0.5, dt=2e-3)

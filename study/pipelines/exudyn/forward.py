@@ -30,7 +30,7 @@ A failed Exudyn step is one line (SolverError), no result.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import exudyn as exu
 import numpy as np
@@ -41,35 +41,9 @@ from study.delta.forward import PathTorque, _nodes, _steps_per_piece, estimate_s
 from study.delta.robot import Robot
 from study.delta.trajectory import Trajectory
 from study.errors import SolverError
+from study.pipelines.exudyn import model as ep
+from study.pipelines.exudyn.model import ForwardSettings, quiet
 from study.pipelines.result import PipelineResult
-
-
-@dataclass(frozen=True)
-class ForwardSettings:
-    """``mode=forward`` settings of pipeline ``exudyn`` (SI units; measured numbers in README.md).
-
-    Attributes
-    ----------
-    step : float
-        Longest generalized-alpha step (s); each piece between samples and breaks takes a whole, even
-        number of equal steps. 6.25e-5 s: the cycle's error is 4.2e-5 rad at 5e-4 s, second order
-        (README.md: measured at this step).
-    estimate : bool
-        Run the step-halving estimate (a second run at twice the step).
-    order : float
-        Convergence order p of the estimate |y_h - y_2h| / (2^p - 1): generalized-alpha is second order.
-    gap_limit : float
-        Largest loop-closure gap (m) for status ``ok`` (index 3: the Newton tolerance).
-    torque : callable or None
-        tau(t) for an array of times -> (m, 3) N m with ``breaks`` (``study.delta.forward.TableTorque`` of a
-        torque file); None: the reference torques along the path's law.
-    """
-
-    step: float = 6.25e-5
-    estimate: bool = True
-    order: float = 2.0
-    gap_limit: float = 1e-9
-    torque: object = None
 
 
 class _TorqueTable:
@@ -119,7 +93,6 @@ def _simulate(robot: Robot, trajectory: Trajectory, rods: bool, options, step: f
     """One torque-driven run, steps at most ``step`` (s), ending on every sample and break (``_segments``;
     ``halve``: the coarse run of the estimate). Each segment is one ``SolveSystem`` from the state the
     previous one ended in (Exudyn recomputes consistent initial accelerations at its start)."""
-    from study.pipelines.exudyn import model as ep
 
     n = trajectory.n
     t = trajectory.t
@@ -207,13 +180,11 @@ def run_forward(robot: Robot, trajectory: Trajectory, variant: dict, options, se
                 accuracy) -> PipelineResult:
     """``mode=forward``: see the module docstring. ``options`` the pipeline's ``Options`` (model, Newton),
     ``accuracy`` the promise of ``ok``."""
-    from study.pipelines.exudyn.model import quiet as _quiet
-
     require_inertia(robot)
     rods = variant.get("rods", "true") == "true"
     n = trajectory.n
     start = time.perf_counter()
-    with _quiet():
+    with quiet():
         fine = _simulate(robot, trajectory, rods, options, settings.step, torque=settings.torque)
         coarse = (_simulate(robot, trajectory, rods, options, settings.step, halve=True, torque=settings.torque)
                   if settings.estimate else None)

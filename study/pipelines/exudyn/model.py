@@ -48,10 +48,38 @@ from study.delta.kinematics import arm_accelerations, arm_rates, inverse_kinemat
 from study.delta.robot import E_Z, Robot
 from study.delta.trajectory import Trajectory
 from study.errors import SolverError
-from study.pipelines.exudyn.forward import ForwardSettings
 
 #: Exudyn object types -> joint kind reported by ``describe``.
 JOINT_KINDS = {"JointRevoluteZ": "revolute", "JointSpherical": "spherical"}
+
+
+@dataclass(frozen=True)
+class ForwardSettings:
+    """``mode=forward`` settings of pipeline ``exudyn`` (SI units; measured numbers in README.md; the run in
+    ``forward.py``).
+
+    Attributes
+    ----------
+    step : float
+        Longest generalized-alpha step (s); each piece between samples and breaks takes a whole, even
+        number of equal steps. 6.25e-5 s: the cycle's error is 4.2e-5 rad at 5e-4 s, second order
+        (README.md: measured at this step).
+    estimate : bool
+        Run the step-halving estimate (a second run at twice the step).
+    order : float
+        Convergence order p of the estimate |y_h - y_2h| / (2^p - 1): generalized-alpha is second order.
+    gap_limit : float
+        Largest loop-closure gap (m) for status ``ok`` (index 3: the Newton tolerance).
+    torque : callable or None
+        tau(t) for an array of times -> (m, 3) N m with ``breaks`` (``study.delta.forward.TableTorque`` of a
+        torque file); None: the reference torques along the path's law.
+    """
+
+    step: float = 6.25e-5
+    estimate: bool = True
+    order: float = 2.0
+    gap_limit: float = 1e-9
+    torque: object = None
 
 
 @dataclass(frozen=True)
