@@ -363,34 +363,34 @@ def _short(value, limit: int = 80) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-def _load_inertia(doc: dict, path: Path) -> Inertia | None:
-    """The optional ``[inertia]`` section as an Inertia (None when the file has none)."""
-    if "inertia" not in doc:
+def _section_values(doc: dict, name: str, units: dict, path: Path) -> dict | None:
+    """The optional section ``[name]`` of a robot file as {key: one number in SI} (None when the file has
+    none); every key a table {value, unit}, a missing unit or a list an error naming the key."""
+    if name not in doc:
         return None
-    table = doc["inertia"]
+    table = doc[name]
     if not isinstance(table, dict):
-        raise ParameterError(f"{path}: [inertia] must be a table, got {table!r}")
-    values = {key: _quantity(table, key, units, path) for key, units in INERTIA_UNITS.items()}
+        raise ParameterError(f"{path}: [{name}] must be a table, got {_short(table)}")
+    values = {key: _quantity(table, key, unit, path) for key, unit in units.items()}
     for key, value in values.items():
         if isinstance(value, tuple):
-            raise ParameterError(f"{path}: inertia.{key} must be one number, got a list")
-    return Inertia(source=str(table.get("source", path)), **values)
+            raise ParameterError(f"{path}: {name}.{key} must be one number, got a list")
+    return {"source": str(table.get("source", path)), **values}
+
+
+def _load_inertia(doc: dict, path: Path) -> Inertia | None:
+    """The optional ``[inertia]`` section as an Inertia (None when the file has none)."""
+    values = _section_values(doc, "inertia", INERTIA_UNITS, path)
+    return None if values is None else Inertia(**values)
 
 
 def _load_motors(doc: dict, path: Path) -> Motors | None:
-    """The optional ``[motors]`` section as Motors (None when the file has none); every key a table
-    {value, unit} (a missing unit is an error naming the key, as for ``[inertia]``)."""
-    if "motors" not in doc:
+    """The optional ``[motors]`` section as Motors (None when the file has none)."""
+    values = _section_values(doc, "motors", MOTOR_UNITS, path)
+    if values is None:
         return None
-    table = doc["motors"]
-    if not isinstance(table, dict):
-        raise ParameterError(f"{path}: [motors] must be a table, got {_short(table)}")
-    values = {key: _quantity(table, key, units, path) for key, units in MOTOR_UNITS.items()}
-    for key, value in values.items():
-        if isinstance(value, tuple):
-            raise ParameterError(f"{path}: motors.{key} must be one number, got a list")
     try:
-        return Motors(source=str(table.get("source", path)), **values)
+        return Motors(**values)
     except ParameterError as exc:
         raise ParameterError(f"{path}: {exc}") from None
 
