@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from study.experiments.design import CYCLE_PATH
 from study.experiments.forward_study import LINEAR_TORQUE_ENGINES, energy_summary
 from study.paths import ResultsDir
 from study.pipelines import get_spec
@@ -52,14 +53,14 @@ def _within(row) -> bool:
 
 
 def answer(results: Path) -> list[str]:
-    """One line: which engines reproduce the 0.5 s cycle open loop within their figure, with the numbers."""
+    """One line: which engines reproduce the cycle open loop within their figure, with the numbers."""
     try:
         cycle, _, _, _ = _tables(results)
     except FileNotFoundError:
         return []
     good = [r for r in cycle.itertuples() if _within(r)]
     bad = [r for r in cycle.itertuples() if not _within(r)]
-    text = (f"**As plants:** driven open loop by the reference torques through the 0.5 s pick-and-place cycle, "
+    text = (f"- **As plants:** driven open loop by the reference torques through the {CYCLE_PATH.duration:g} s pick-and-place cycle, "
             f"{len(good)} of {len(cycle)} forward engines reproduce the motion within their accuracy figure "
             f"(max arm-angle error: "
             + ", ".join(f"{_label(r.pipeline)} {fmt(r.max_theta_error)} rad" for r in good) + ")")
@@ -109,7 +110,8 @@ def section(results: Path, figures: dict) -> list[str]:
     })
     lines = ["### Forward dynamics", "",
              "Every engine with a forward mode was driven by the reference torques (the closed form's, along "
-             "the path's law at any time) from the start of the 0.5 s pick-and-place cycle, open loop, at its "
+             f"the path's law at any time) from the start of the {CYCLE_PATH.duration:g} s pick-and-place cycle, open "
+             "loop, at its "
              "default step, its own status from its step-halving estimate. The exact answer of that problem is "
              "the reference motion itself, so the error is |theta - theta_ref| per sample and chain, and the "
              "rate error is taken over the chain's peak rate. Error against the step: the same run at "
