@@ -41,13 +41,15 @@ maps: setup
 	$(CLI) maps --robot d3s800 --robot rl5_1450 --jobs $(JOBS)
 
 # The whole study: sweep, paper-path data, maps, dt convergence, one bench run, figures, report, HTML page.
+# Steps that are one process each and write folders of their own run two at a time (two cores; Ctrl-C or
+# a failure stops both: a background job ignores SIGINT, so the trap sends it SIGTERM); the bench runs
+# alone (its timings), and reads no cold-compile time here (that subprocess is ~50 s).
+BESIDE = b=$$!; trap 'kill $$b 2>/dev/null; exit 130' INT TERM;
+BOTH_DONE = f=$$?; test $$f -eq 0 || kill $$b 2>/dev/null; wait $$b && test $$f -eq 0
 report: sweep maps
-	$(CLI) paper
-	$(CLI) convergence
-	# the report reads no cold-compile time: the bench skips that subprocess (~50 s) here
+	$(CLI) paper & $(BESIDE) $(CLI) convergence; $(BOTH_DONE)
 	$(CLI) bench --no-cold-compile --out results/bench.json
-	$(CLI) design
-	$(CLI) forward
+	$(CLI) design & $(BESIDE) $(CLI) forward; $(BOTH_DONE)
 	$(CLI) report
 	$(CLI) html
 

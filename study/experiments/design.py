@@ -37,11 +37,16 @@ STUDY_CHOICES = (
 #: grid at elevation 45 (the report's time budget: the azimuth variant alone was 239 s of worker time).
 DIAGNOSTIC_CHOICES = ("simplified:flarm=azimuth,solver=lstsq", "simplified:orientation=euler313,solver=lstsq",
                       "exudyn:rods=false", "exudyn:velocity=raw")
-#: The costliest of them, Gauss-Newton on an inconsistent system (7-23 iterations a sample, 36 % of the
-#: report sweep's CPU on the 15 deg grid), on a 45 deg grid of every elevation: the paper's direction
-#: (plan 45, elevation 45) and both chain planes' neighbours stay in it.
-COSTLY_DIAGNOSTICS = ("simplified:flarm=azimuth,solver=lstsq",)
+#: The costliest of them (Gauss-Newton on an inconsistent system, 7-23 iterations a sample; least squares on
+#: the 3-1-3 singularity; Exudyn's raw integrator: together over half of the report sweep's pipeline CPU on the
+#: 15 deg grid), on a 45 deg grid of every elevation: the paper's direction (plan 45, elevation 45) stays in it.
+COSTLY_DIAGNOSTICS = ("simplified:flarm=azimuth,solver=lstsq", "simplified:orientation=euler313,solver=lstsq",
+                      "exudyn:velocity=raw")
 DEFAULT_CHOICES = tuple(c for c in STUDY_CHOICES if c not in DIAGNOSTIC_CHOICES)
+#: The defaults also on the 5 deg grid at elevation 45, where the simplified variants' deviation is drawn
+#: against the plan angle; Exudyn (exact to 1e-10 rad/s on every line, 0.9 ms a sample) only on the 15 deg
+#: grid.
+FINE_GRID_CHOICES = tuple(c for c in DEFAULT_CHOICES if c != "exudyn")
 
 #: The sweep command's default grid when no preset is given (deg).
 DEFAULT_PLANS = "0:355:5"
@@ -108,8 +113,8 @@ FORWARD_CHOICES = ("loop-closure:mode=forward", "pinocchio", "pinocchio:mode=for
 
 PRESETS = {
     "report": Preset("report", (
-        Block((*line_paths(list(_degrees(0, 360, 5)), [45.0]),
-               *line_paths(list(_degrees(0, 360, 15)), [0.0, 20.0, 45.0, 70.0])), DEFAULT_CHOICES),
+        Block(tuple(line_paths(list(_degrees(0, 360, 5)), [45.0])), FINE_GRID_CHOICES),
+        Block(tuple(line_paths(list(_degrees(0, 360, 15)), [0.0, 20.0, 45.0, 70.0])), DEFAULT_CHOICES),
         Block(tuple(line_paths(list(_degrees(0, 360, 15)), [0.0, 20.0, 45.0, 70.0])),
               tuple(c for c in DIAGNOSTIC_CHOICES if c not in COSTLY_DIAGNOSTICS)),
         Block(tuple(line_paths(list(_degrees(0, 360, 45)), [0.0, 20.0, 45.0, 70.0])), COSTLY_DIAGNOSTICS),
@@ -118,7 +123,7 @@ PRESETS = {
         Block((*line_paths(list(_degrees(0, 360, 30)), [45.0], **REST_TO_REST),
                *(PathSpec(plan=p, **CYCLE) for p in _degrees(0, 360, 30))), TORQUE_CHOICES, PAYLOADS),
     ), note="every study choice on constant-speed lines from home, plan 0..345 every 15 deg at elevations 0, "
-            "20, 45, 70 (the azimuth least-squares diagnostic every 45 deg), and all but the diagnostics also "
+            "20, 45, 70 (the costly diagnostics every 45 deg), and the defaults but Exudyn also "
             "plan 0..355 every 5 deg at elevation 45; each pipeline's default on cycloidal "
             "rest-to-rest lines of 0.2 m in 0.25 s at elevation 45 every 15 deg and on the pick-and-place cycle "
             "in 0.5 s in 12 traverse directions; the torque pipelines on cycloidal lines and cycles every 30 "
