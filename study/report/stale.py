@@ -18,7 +18,8 @@ number replaced by a placeholder) must match, and each number must agree within 
 - integers (counts of cases, paths, samples) must agree exactly.
 
 Excluded, because they are not results of the study: the provenance section (dates, commits, package
-versions, code fingerprints) and every line that quotes a time (bench timings, us per sample, seconds).
+versions, code fingerprints), every line that quotes a time (bench timings, us per sample, seconds) and
+every row of a table whose header quotes one.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ NUMBER = re.compile(r"(?<![\w.])[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?(?![
 ROUNDOFF_BELOW = 1e-8
 RELATIVE = 1e-2
 #: Lines that quote a time or a machine fact are not compared.
-TIMING = re.compile(r"(us/sample|\bus\b|µs|seconds|\bs left\b|ratio|bench|x bare|cost)", re.IGNORECASE)
+TIMING = re.compile(r"(us/sample|\bus\b|µs|seconds|\bs left\b|ratio|bench|x bare|cost|per simulated)",
+                    re.IGNORECASE)
 EXCLUDED_SECTIONS = ("## Provenance",)
 #: The report writer's sidecar, beside report.md (``study.report.writer.write_reproducibility``).
 SIDECAR_SUFFIX = ".reproducibility.json"
@@ -52,12 +54,19 @@ class Stale:
 
 
 def _lines(text: str) -> list[tuple[int, str]]:
-    """(line number, line) of the comparable part of a report."""
-    out, skipping = [], False
+    """(line number, line) of the comparable part of a report: a line that quotes a time is left out, and
+    so is every row of a table whose header quotes one (a bench table's rows hold only numbers)."""
+    out, skipping, timing_table, previous = [], False, False, ""
     for number, line in enumerate(text.splitlines(), 1):
         if line.startswith("## "):
             skipping = line.strip() in EXCLUDED_SECTIONS
-        if skipping or TIMING.search(line):
+        if line.startswith("|"):
+            if not previous.startswith("|"):  # a table's header row
+                timing_table = bool(TIMING.search(line))
+        else:
+            timing_table = False
+        previous = line
+        if skipping or timing_table or TIMING.search(line):
             continue
         out.append((number, line))
     return out

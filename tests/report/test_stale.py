@@ -95,3 +95,12 @@ def test_the_writers_sidecar_declares_the_chaotic_labels(tmp_path, capsys):
     assert main(args) == 0
     (tmp_path / "new.md").write_text(CHAOTIC_REPORT.replace("9.8e-04", "9.9e-03"))  # a tampered number
     assert main(args) == 1
+
+
+def test_rows_of_a_timing_table_are_not_compared_and_other_tables_are():
+    # a bench table's rows hold only numbers: its header says they are timings, so none of its rows is a
+    # result; a table of results right after it is compared as before
+    tables = ("| pipeline | µs per sample | × simplified |\n|---|---|---|\n| simplified | 28.8 | 1.00 |\n\n"
+              "| model | max error (mm) |\n|---|---|\n| reference | 0.816 |\n")
+    assert compare_reports(tables, tables.replace("28.8 | 1.00", "35.1 | 1.31")) == []
+    assert [s.regenerated for s in compare_reports(tables, tables.replace("0.816", "0.836"))] == ["0.836"]
