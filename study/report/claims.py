@@ -517,7 +517,8 @@ def claim_paper_combination(d: StudyData) -> list[Claim]:
     if span is None:
         text, verdict, why = f"`{c['label']}`: {c['status']} ({c['message']})", NOT_REPRODUCED, "it does not run"
     else:
-        text = f"`{c['label']}` on the paper's path: {span['finite']} of {span['n']} samples finite"
+        text = (f"`{c['label']}` on the paper's path: {100.0 * span['finite'] / span['n']:.1f} % of its {span['n']} "
+                "samples finite")
         if span["first_non_finite"] is not None:
             text += f", non-finite from t = {span['first_non_finite']:.3f} s (status `{c['status']}`)"
             verdict, why = NOT_REPRODUCED, "its arm rates turn non-finite at the 3-1-3 singularity"

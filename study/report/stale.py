@@ -31,7 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 #: Numbers as the report prints them: integers, decimals, scientific notation, with a sign.
-NUMBER = re.compile(r"(?<![\w.])[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?(?![\w.])")
+#: A number may end a sentence ("at most 8.00e+01."): a full stop after it, not followed by a digit.
+NUMBER = re.compile(r"(?<![\w.])[-+]?(?:\d+\.\d+|\d+\.(?!\s|$)|\.\d+|\d+)(?:[eE][-+]?\d+)?(?![\w]|\.\w)")
 ROUNDOFF_BELOW = 1e-8
 RELATIVE = 1e-2
 #: Lines that quote a time or a machine fact are not compared.

@@ -191,7 +191,7 @@ def _combinations_lines(d: StudyData) -> list[str]:
         rows.append({"variant": f"`{c['label']}`" + (" (the paper's)" if c["literal"] else ""),
                      "solver": c["solver"], "positions": "integrated (direct approach)" if c["position"] == "integrate"
                      else "Newton", "status": c["status"],
-                     "finite samples": f"{span['finite']} of {span['n']}" if span else "none",
+                     "finite samples": _share(span, finite=True) if span else "none",
                      "non-finite from t (s)": (f"{span['first_non_finite']:.3f}" if span and
                                                span["first_non_finite"] is not None else "never" if span else "n/a"),
                      "max abs domega, finite samples (rad/s)": _fmt(c["max_abs_domega"])})
@@ -204,7 +204,7 @@ def _combinations_lines(d: StudyData) -> list[str]:
     if literal and literal["span"] and newton and newton["span"]:
         def fate(c):
             s = c["span"]
-            return (f"non-finite from t = {s['first_non_finite']:.3f} s ({s['n'] - s['finite']} of {s['n']} samples)"
+            return (f"non-finite from t = {s['first_non_finite']:.3f} s ({_share(s)})"
                     if s["first_non_finite"] is not None else f"finite throughout (max abs domega "
                     f"{_fmt(c['max_abs_domega'])} rad/s)")
         broken = [c["span"]["first_non_finite"] is not None for c in (newton, literal)]
@@ -286,7 +286,7 @@ def _answer(d: StudyData, results: Path) -> list[str]:
         s = literal["span"]
         lines.append(f"- **The paper's own combination does not run.** `{literal['label']}` (its 3-1-3 angles, linsolve, "
                      f"velocities integrated) turns non-finite at t = {s['first_non_finite']:.3f} s on the paper's path "
-                     f"({s['n'] - s['finite']} of {s['n']} samples): its 3-1-3 angles are singular at the platform's pose.")
+                     f"({_share(s)}): its 3-1-3 angles are singular at the platform's pose.")
     for claim in claim_candidate(d):
         if claim.verdict == "candidate":
             at = d.rows(CANDIDATE)
@@ -425,6 +425,14 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     return out.report
 
 
+def _share(span: dict, finite: bool = False) -> str:
+    """The non-finite (or ``finite``) share of a run's samples, in percent: where the first exact zero pivot
+    falls depends on rounding, so the count is a number of a chaotic computation, compared by order of
+    magnitude (delta-study stale compares integers exactly)."""
+    count = span["finite"] if finite else span["n"] - span["finite"]
+    return f"{100.0 * count / span['n']:.1f} % of its {span['n']} samples"
+
+
 def write_reproducibility(metrics: pd.DataFrame, report: Path) -> Path:
     """``report.reproducibility.json`` beside ``report``: the labels (as the report prints them, and as
     choices ``pipeline:key=value,...``) of the variants whose spec declares every metric chaotic
@@ -433,11 +441,17 @@ def write_reproducibility(metrics: pd.DataFrame, report: Path) -> Path:
     from study.experiments.cases import row_variant, variant_columns
     from study.pipelines.spec import CHAOTIC
 
+    from study.experiments.design import PAPER_PATH_CHOICES
+
     labels, decades = [], 1.0
     v_cols = variant_columns(metrics.columns)
-    for _, row in metrics.drop_duplicates(["pipeline", *v_cols]).iterrows():
-        spec = get_spec(row["pipeline"])
-        variant = spec.resolve(row_variant(row, v_cols))
+    # the sweep's variants and those run on the paper's path only (its table and Figure 3)
+    choices = [(row["pipeline"], row_variant(row, v_cols))
+               for _, row in metrics.drop_duplicates(["pipeline", *v_cols]).iterrows()]
+    choices += [(c.name, dict(c.overrides)) for c in map(PipelineChoice.parse, PAPER_PATH_CHOICES)]
+    for name, given in choices:
+        spec = get_spec(name)
+        variant = spec.resolve(given)
         tolerances = spec.tolerances(variant)
         if tolerances and all(t.kind == CHAOTIC for t in tolerances.values()):
             changed = {k: v for k, v in variant.items() if v != spec.defaults().get(k)}

@@ -172,7 +172,7 @@ def test_the_papers_literal_combination_reports_where_it_turns_non_finite():
     status = pd.DataFrame([{"choice": str(c), "pipeline": "simplified", "status": "non-finite", "message": "m"}])
     found = C.claim_paper_combination(data(status=status, samples=pd.DataFrame(rows)))
     assert len(found) == 1 and found[0].verdict == C.NOT_REPRODUCED
-    assert "3 of 10 samples finite" in found[0].measurement and "t = 0.003 s" in found[0].measurement
+    assert "30.0 % of its 10 samples finite" in found[0].measurement and "t = 0.003 s" in found[0].measurement
     assert found[0].quote == C.QUOTES["linsolve"]
 
 

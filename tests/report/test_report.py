@@ -155,6 +155,6 @@ def test_report_structure_quotes_and_the_papers_own_combination(small_results, t
     # on this path at all, so both outcomes are checked against the samples, neither assumed)
     first = f"{finite[~finite].index.min():.3f}" if (~finite).any() else "never"
     assert f"`{literal.label}` (the paper's)" in claims
-    assert f"| {int(finite.sum())} of {len(finite)} | {first} |" in claims
+    assert f"| {100.0 * int(finite.sum()) / len(finite):.1f} % of its {len(finite)} samples | {first} |" in claims
     # masses: which are assumed, and where the others come from
     assert "- D3S-800: every value is assumed by the study" in text and "RL5-1450: CIIRC data set" in text

@@ -86,9 +86,12 @@ def test_the_writers_sidecar_declares_the_chaotic_labels(tmp_path, capsys):
     from study.pipelines import get_spec
 
     spec = get_spec("simplified")
-    declared = spec.tolerances(spec.resolve({"flarm": "azimuth", "solver": "lstsq"}))
+    declared = [spec.tolerances(spec.resolve(v)) for v in ({"flarm": "azimuth", "solver": "lstsq"},
+                                                            {"orientation": "euler313", "solver": "linsolve"})]
     assert "simplified" not in sidecar["chaotic_labels"]
-    assert sidecar["decades"] == max(t.decades for t in declared.values())
+    # and the paper path's own chaotic choice (the 3-1-3 angles under linsolve), run there but not swept
+    assert "simplified orientation=euler313 position=integrate solver=linsolve" in sidecar["chaotic_labels"]
+    assert sidecar["decades"] == max(t.decades for d in declared for t in d.values())
     (tmp_path / "old.md").write_text(CHAOTIC_REPORT)
     (tmp_path / "new.md").write_text(CHAOTIC_REPORT.replace("2.5e+02", "1.2e+03"))
     args = ["stale", "--committed", str(tmp_path / "old.md"), "--now", str(tmp_path / "new.md")]

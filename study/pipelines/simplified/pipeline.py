@@ -383,6 +383,13 @@ def _tolerances(variant: dict):
         return absolute(theta=1e-11, omega=1e-10, alpha=1e-9, residual=1e-12)
     if variant["flarm"] == "azimuth" and variant["solver"] == "lstsq":
         return chaotic(floor=Options().inconsistent_tol, decades=2.0)
+    if variant["orientation"] == "euler313" and variant["solver"] == "linsolve":
+        # MATLAB-style unguarded LU on the 3-1-3 angles' singular Jacobian (the paper's solver): the
+        # solution's component along the null direction is rounding, so the platform-angle rates it
+        # prints (20 to 2200 rad/s measured under two OpenBLAS kernels) and the sample where the first
+        # exact zero pivot turns it non-finite (t = 0.002, 0.004, 0.005 s on three set-ups) reproduce in
+        # order of magnitude only: three decades
+        return chaotic(floor=1e-9, decades=3.0)
     if not is_exact(variant):
         return relative(1e-6, 1e-10)
     out = absolute(theta=1e-10, omega=1e-9, alpha=1e-8, tau=1e-7, residual=1e-10)

@@ -55,15 +55,20 @@ def make(results: Path, out: Path) -> dict:
 
 
 def caption(data: dict) -> str:
-    peaks = [v["peak_rate"] for v in data["peak_rate"].values() if np.isfinite(v["peak_rate"])]
-    nonfinite = [v["first_nonfinite_t"] for v in data["peak_rate"].values() if v["first_nonfinite_t"] is not None]
+    # each number after the label of the variant it belongs to (delta-study stale compares the numbers of a
+    # chaotic computation, named by its label, by order of magnitude only)
+    peaks = {label: v["peak_rate"] for label, v in data["peak_rate"].items() if np.isfinite(v["peak_rate"])}
+    nonfinite = {label: v["first_nonfinite_t"] for label, v in data["peak_rate"].items()
+                 if v["first_nonfinite_t"] is not None}
     text = ("**Figure 3** (paper Figure 5). Platform orientation-angle rates of the simplified model on one scale: "
             "the platform does not rotate, so any rate is rounding, amplified where the 3-1-3 angles are "
             "singular")
     if peaks:
-        text += f"; the largest reaches {fmt(max(peaks))} rad/s"
+        top = max(peaks, key=peaks.get)
+        text += f"; `{top}` reaches the largest, {fmt(peaks[top])} rad/s"
     if nonfinite:
-        text += f", and one variant turns non-finite from t = {min(nonfinite):.3f} s"
+        first = min(nonfinite, key=nonfinite.get)
+        text += f"; `{first}` turns non-finite from t = {nonfinite[first]:.3f} s"
     return text + "."
 
 
