@@ -13,20 +13,12 @@ import pytest
 from study.delta import dynamics
 from study.delta import forward as fw
 from study.delta import kinematics as lc
-from study.delta.robot import E_Z, Inertia, with_payload
+from study.delta.robot import with_payload
 from study.delta.trajectory import line, pick_and_place_cycle, straight_line
 from study.errors import ParameterError, UnreachableError
 from study.pipelines import get_spec, run_pipeline
 from study.experiments.metrics import chain_metrics
-
-
-def random_mass_model(rng, robot):
-    """Masses drawn at random, so that every body's term is exercised with its own weight."""
-    m_arm, com = rng.uniform(0.2, 2.0), rng.uniform(0.02, 0.3)
-    return dataclasses.replace(robot, inertia=Inertia(
-        gravity=rng.uniform(5.0, 12.0), arm_mass=m_arm, arm_com=com,
-        arm_inertia=m_arm * com**2 + rng.uniform(0.0, 0.05), forearm_mass=rng.uniform(0.05, 0.5),
-        rod_mass=rng.uniform(0.0, 0.1), platform_mass=rng.uniform(0.1, 3.0)))
+from test_dynamics import random_mass_model
 
 
 def seeded_states(robot, n, seed):

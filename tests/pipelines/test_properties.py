@@ -85,6 +85,34 @@ def violations(name: str, result, theta_ref: np.ndarray, omega_ref: np.ndarray,
     return out
 
 
+def keeps_its_word(name, variant, scales, law, plan, elevation, speed, samples):
+    """The property for one pipeline and variant on a random line: within its stated accuracy in theta,
+    omega and alpha against the closed form, or refused in one line, or a non-ok status in one line."""
+    robot = scaled_robot(scales)
+    assume(robot is not None)
+    trajectory = line(robot, law, plan, elevation, speed, samples)
+    try:
+        check_reachable(robot, trajectory)
+    except UnreachableError:
+        assume(False)
+    P, V, A = trajectory.position, trajectory.velocity, trajectory.acceleration
+    theta = inverse_kinematics(robot, P)
+    omega = arm_rates(robot, P, theta, V)
+    alpha = arm_accelerations(robot, P, theta, omega, V, A)
+    try:
+        result = run_pipeline(name, robot, trajectory, variant)
+    except StudyError as exc:  # a refusal is allowed, in one line
+        assert "\n" not in str(exc)
+        event(f"{name} {variant} refused")
+        return
+    if result.status != "ok":
+        assert "\n" not in result.message
+        event(f"{name} {variant} status {result.status}")
+        return
+    broken = violations(name, result, theta, omega, alpha)
+    assert not broken, f"{name} {variant} ok outside its stated accuracy: {'; '.join(broken)}"
+
+
 def check_pipeline(name, scales, law, plan, elevation, speed, samples):
     """The property for one pipeline: agree within the stated accuracy, or refuse in one line, or say so."""
     robot = scaled_robot(scales)

@@ -113,36 +113,8 @@ def test_forward_mode_reports_no_torques():
 
 # ---- property: on random valid geometries and reachable lines, ok keeps its word (tests/pipelines/test_properties.py) ----
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import assume, event, example, given  # noqa: E402
-from test_properties import PAPER, PATHS, SETTINGS, line as property_line, scaled_robot, violations  # noqa: E402
-
-from study.delta.kinematics import arm_accelerations, arm_rates, check_reachable, inverse_kinematics  # noqa: E402
-from study.errors import StudyError, UnreachableError  # noqa: E402
-
-
-def keeps_its_word(name, variant, scales, law, plan, elevation, speed, samples):
-    robot = scaled_robot(scales)
-    assume(robot is not None)
-    trajectory = property_line(robot, law, plan, elevation, speed, samples)
-    try:
-        check_reachable(robot, trajectory)
-    except UnreachableError:
-        assume(False)
-    P, V, A = trajectory.position, trajectory.velocity, trajectory.acceleration
-    theta = inverse_kinematics(robot, P)
-    omega = arm_rates(robot, P, theta, V)
-    alpha = arm_accelerations(robot, P, theta, omega, V, A)
-    try:
-        result = run_pipeline(name, robot, trajectory, variant)
-    except StudyError as exc:  # a refusal is allowed, in one line
-        assert "\n" not in str(exc)
-        event(f"{name} {variant} refused")
-        return
-    if result.status != "ok":
-        event(f"{name} {variant} status {result.status}")
-        return
-    broken = violations(name, result, theta, omega, alpha)
-    assert not broken, f"{name} {variant} ok outside its stated accuracy: {'; '.join(broken)}"
+from hypothesis import example, given  # noqa: E402
+from test_properties import PAPER, PATHS, SETTINGS, keeps_its_word  # noqa: E402
 
 
 @SETTINGS

@@ -242,39 +242,14 @@ def test_simulate_runs_the_forward_mode(tmp_path):
     assert not refused.exists() and not (tmp_path / "refused.json").exists()
 
 
-# ---- property: on random valid geometries and reachable lines, ok keeps its word (tests/test_properties.py) ----
+# ---- property: on random valid geometries and reachable lines, ok keeps its word (tests/pipelines/test_properties.py) ----
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import assume, event, example, given  # noqa: E402
-from test_properties import PAPER, PATHS, SETTINGS, line as property_line, scaled_robot, violations  # noqa: E402
-
-from study.delta.kinematics import arm_accelerations, arm_rates, check_reachable, inverse_kinematics  # noqa: E402
-from study.errors import StudyError  # noqa: E402
+from hypothesis import example, given  # noqa: E402
+from test_properties import PAPER, PATHS, SETTINGS, keeps_its_word  # noqa: E402
 
 
 @SETTINGS
 @given(**PATHS)
 @example(**PAPER)
 def test_forward_mode_keeps_its_word(scales, law, plan, elevation, speed, samples):
-    robot = scaled_robot(scales)
-    assume(robot is not None)
-    trajectory = property_line(robot, law, plan, elevation, speed, samples)
-    try:
-        check_reachable(robot, trajectory)
-    except UnreachableError:
-        assume(False)
-    P, V, A = trajectory.position, trajectory.velocity, trajectory.acceleration
-    theta = inverse_kinematics(robot, P)
-    omega = arm_rates(robot, P, theta, V)
-    alpha = arm_accelerations(robot, P, theta, omega, V, A)
-    try:
-        result = run_pipeline("simplified", robot, trajectory, FORWARD)
-    except StudyError as exc:  # a refusal is allowed, in one line
-        assert "\n" not in str(exc)
-        event("refused")
-        return
-    if result.status != "ok":
-        assert "\n" not in result.message
-        event(f"status {result.status}")
-        return
-    broken = violations("simplified", result, theta, omega, alpha)
-    assert not broken, f"simplified mode=forward ok outside its stated accuracy: {'; '.join(broken)}"
+    keeps_its_word("simplified", FORWARD, scales, law, plan, elevation, speed, samples)
