@@ -8,7 +8,7 @@ JOBS   ?= 2
 # The tests solve small systems: one BLAS thread each (two made the suite 96 s instead of 53 s on 2 cores).
 ONE_THREAD := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-.PHONY: setup test property run bench sweep maps report report-check html html-check regress baseline clean
+.PHONY: setup test property run bench sweep store maps report report-check html html-check regress baseline clean
 
 setup: $(STAMP)
 
@@ -32,9 +32,17 @@ run: setup
 bench: setup
 	$(CLI) bench --out results/bench.json
 
-# The default study grid (cached: a rerun with the same inputs does no work).
+# The default study grid (cached: a rerun with the same inputs does no work). Cases the committed case
+# store (results/store, keyed by inputs and code) holds are taken from it, STORE_CHECK of them (at least
+# one per pipeline and variant) recomputed and compared first; the store is rewritten with the grid's cases
+# (commit it with the report). `make store` recomputes every case and rewrites the store deliberately.
+STORE       := results/store
+STORE_CHECK ?= 0.1
 sweep: setup
-	$(CLI) sweep --preset report --jobs $(JOBS)
+	$(CLI) sweep --preset report --jobs $(JOBS) --store $(STORE) --store-check $(STORE_CHECK)
+
+store: setup
+	$(CLI) sweep --preset report --jobs $(JOBS) --store $(STORE) --refresh-store
 
 # The workspace maps of the D3S-800 and the RL5-1450 (results/maps/).
 maps: setup
@@ -46,6 +54,9 @@ maps: setup
 # alone (its timings), and reads no cold-compile time here (that subprocess is ~50 s).
 BESIDE = b=$$!; trap 'kill $$b 2>/dev/null; exit 130' INT TERM;
 BOTH_DONE = f=$$?; test $$f -eq 0 || kill $$b 2>/dev/null; wait $$b && test $$f -eq 0
+# Each step records its wall and CPU seconds in results/timing (the report's provenance shows them); a
+# target-specific export reaches the prerequisites (sweep, maps) too.
+report: export DELTA_STUDY_TIMING = $(CURDIR)/results/timing
 report: sweep maps
 	$(CLI) paper & $(BESIDE) $(CLI) convergence; $(BOTH_DONE)
 	$(CLI) bench --no-cold-compile --out results/bench.json

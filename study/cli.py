@@ -13,6 +13,7 @@ import math
 import os
 import sys
 import warnings
+from pathlib import Path
 
 from study.errors import StudyError
 from study.delta.trajectory import LAWS, PATH_KINDS, PathSpec
@@ -160,6 +161,16 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--max-cases", type=int, default=MAX_CASES, help="refuse sweeps with more cases")
     sweep.add_argument("--scheduler", default=None, help="address of a Dask distributed scheduler")
     sweep.add_argument("--out", default=None, help="output folder (default results/sweep)")
+    sweep.add_argument("--store", default=None, metavar="DIR",
+                       help="a case store: take the cases it holds (keyed by inputs and code), recompute a share "
+                            "of them to check it, and rewrite it with this sweep's cases (make report: results/store)")
+    sweep.add_argument("--store-check", type=float, default=None, metavar="FRACTION",
+                       help="share of the cases taken from the store that are recomputed and compared "
+                            "(at least one per pipeline and variant; default 0.1)")
+    sweep.add_argument("--refresh-store", action="store_true",
+                       help="compute every case anew (the local cache still serves) and rewrite the store")
+    sweep.add_argument("--samples", action="store_true",
+                       help="also write samples.csv.gz, every case's per-sample data (no case from the store)")
     paper = sub.add_parser("paper", help="the paper's path through every study choice, with figure data")
     paper.add_argument("--out", default=None, help="default results/paper")
     paper.add_argument("--robot", default=None)
@@ -542,9 +553,15 @@ def cmd_sweep(args) -> int:
                               args.payload, robots, args.max_cases, one_path=args.path.startswith("csv"))
     out = args.out or str(SWEEP.root)
     options = dict(vars(args))
-    result = sw.sweep(cases, robots, out, jobs=args.jobs, scheduler=args.scheduler, options=options)
-    print(f"sweep: {result.n_cases} cases ({result.n_run} run, {result.n_cached} cached, {result.n_failed} "
-          f"failed) in {result.seconds:.1f} s -> {result.out_dir}/metrics.csv")
+    if args.store is None and (args.store_check is not None or args.refresh_store):
+        raise StudyError("--store-check and --refresh-store need --store DIR")
+    check = sw.DEFAULT_CHECK_FRACTION if args.store_check is None else args.store_check
+    result = sw.sweep(cases, robots, out, jobs=args.jobs, scheduler=args.scheduler, options=options,
+                      store=args.store, store_check=check, refresh_store=args.refresh_store, samples=args.samples)
+    from_store = (f", {result.n_restored} from the store {args.store}, {result.n_checked} of them recomputed and "
+                  "agreeing" if result.n_restored else "")
+    print(f"sweep: {result.n_cases} cases ({result.n_run} run, {result.n_cached} cached{from_store}, "
+          f"{result.n_failed} failed) in {result.seconds:.1f} s -> {result.out_dir}/metrics.csv")
     for line in result.failures[:10]:
         print(f"  failed: {line}")
     return 0
@@ -696,7 +713,10 @@ def main(argv: list[str] | None = None) -> int:
         caught = caught if caught is not None else []
         try:
             args = build_parser().parse_args(argv)
+            started = _clock()
             code = COMMANDS[args.command](args)
+            if code == 0 and os.environ.get(TIMING_ENV):
+                _record_timing(Path(os.environ[TIMING_ENV]), args.command, argv, started)
         except StudyError as exc:
             return _fail(f"error: {_one_line(exc)}", caught, EXIT_ERROR)
         except KeyboardInterrupt:
@@ -719,6 +739,32 @@ def main(argv: list[str] | None = None) -> int:
         if note:
             print(f"warning: {note}", file=sys.stderr)
         return code
+
+
+#: When set (to a folder; ``make report`` sets results/timing), every command that succeeds writes
+#: FOLDER/COMMAND.json: its wall and CPU seconds (its own and its reaped worker processes'), so that the
+#: report can say what each of its steps cost in this run.
+TIMING_ENV = "DELTA_STUDY_TIMING"
+
+
+def _clock() -> tuple[float, float]:
+    import resource
+    import time
+
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.monotonic(), own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def _record_timing(folder: Path, command: str, argv: list[str] | None, started: tuple[float, float]) -> None:
+    import datetime
+
+    from study.io import write_json
+
+    wall, cpu = (now - then for now, then in zip(_clock(), started))
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json({"command": command, "argv": list(sys.argv[1:] if argv is None else argv), "wall_s": wall,
+                "cpu_s": cpu, "finished": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")},
+               folder / f"{command}.json")
 
 
 def _fail(line: str, caught: list, code: int) -> int:

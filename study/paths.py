@@ -56,8 +56,9 @@ class SweepDir(_Folder):
 
     @property
     def aggregates(self) -> tuple[Path, ...]:
-        """The tables the manifest vouches for (checksums), the manifest itself apart."""
-        return (self.metrics, self.samples, self.paper_comparison)
+        """The tables every sweep writes and its manifest vouches for (checksums), the manifest apart;
+        ``samples`` only when asked for (``sweep --samples``), then vouched for in the same way."""
+        return (self.metrics, self.paper_comparison)
 
 
 @dataclass(frozen=True)
@@ -140,6 +141,7 @@ class ResultsDir(_Folder):
     forward = property(lambda self: ForwardDir(self.root / "forward"))
     regress = property(lambda self: SweepDir(self.root / "regress"))
     bench = property(lambda self: self.root / "bench.json")
+    timing = property(lambda self: self.root / "timing")  # per command: wall and CPU seconds of its last run
     baseline = property(lambda self: SweepDir(self.root / "baseline"))
     maps = property(lambda self: self.root / "maps")
     #: every model's torque and tracking errors over the masses of [inertia] (study.experiments.sizing)

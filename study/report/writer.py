@@ -418,11 +418,46 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT) -> Path:
     lines += _figure_sections({k: v for k, v in figures.items() if k not in forward_section.FIGURE_NAMES})
     lines += ["## Provenance", "", "```json", json.dumps(provenance(study_packages()), indent=2),
               "```", "", f"Sweep manifest: `results/sweep/manifest.json` (code fingerprints "
-              f"{data.manifest.get('code_fingerprints')}, date {data.manifest['provenance']['date']})."]
+              f"{data.manifest.get('code_fingerprints')}, date {data.manifest['provenance']['date']}).", "",
+              _store_line(data.manifest), *_timing_lines(results)]
     with atomic_path(out.report) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     write_reproducibility(metrics, out.report)
     return out.report
+
+
+def _store_line(manifest: dict) -> str:
+    """Where the sweep's cases came from: computed in this run, or taken from the committed case store (keyed
+    by inputs and code) with the share recomputed to check it."""
+    store = manifest.get("store")
+    n, run = manifest["n_cases"], manifest["n_run"]
+    if not store:
+        return f"Cases: {n}, {run} computed in this run, {n - run} from the local cache."
+    return (f"Cases: {n}; {store['n_restored']} taken from the committed case store `{store['folder']}` (keyed by "
+            f"their inputs and code), {store['n_checked']} of them recomputed in this run and agreeing with it "
+            f"within each metric's declared tolerance; {run} computed in this run.")
+
+
+#: The steps of ``make report`` before the report itself, in the order they run.
+REPORT_STEPS = ("sweep", "maps", "paper", "convergence", "bench", "design", "forward")
+
+
+def _timing_lines(results: Path) -> list[str]:
+    """What each step of this report cost (``results/timing``, written when ``make report`` ran them): wall
+    and CPU seconds, the workers' CPU included. A step run outside ``make report`` has no line."""
+    rows = []
+    for step in REPORT_STEPS:
+        path = ResultsDir(results).timing / f"{step}.json"
+        try:
+            t = json.loads(path.read_text())
+            rows.append({"step": step, "wall (s)": f"{float(t['wall_s']):.1f}", "CPU (s)": f"{float(t['cpu_s']):.1f}",
+                         "finished (UTC)": str(t.get("finished", ""))})
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    if not rows:
+        return []
+    return ["", "Time to answer, this run (`results/timing/`: steps two at a time where `make report` runs them so; "
+            "the report and HTML steps come after this table):", "", _table(pd.DataFrame(rows))]
 
 
 def _share(span: dict, finite: bool = False) -> str:

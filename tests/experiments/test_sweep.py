@@ -23,24 +23,24 @@ def lc_cases(plans, elevations, choice="loop-closure", **kw):
 
 def test_metrics_rows_cache_and_resume(robot, tmp_path):
     cases = lc_cases([0.0, 45.0, 90.0], [0.0, 45.0])
-    first = sweep(cases, robot, tmp_path, progress=False)
+    first = sweep(cases, robot, tmp_path, progress=False, samples=True)
     assert (first.n_cases, first.n_run, first.n_cached) == (6, 6, 0)
     table = pd.read_csv(tmp_path / "metrics.csv")
     assert len(table) == 18 and set(table.chain) == {1, 2, 3}
     assert (table.max_abs_omega_error == 0).all()  # the reference against itself
     before = {name: (tmp_path / name).stat().st_mtime_ns for name in ("metrics.csv", "samples.csv.gz")}
-    again = sweep(cases, robot, tmp_path, progress=False)
+    again = sweep(cases, robot, tmp_path, progress=False, samples=True)
     assert again.n_run == 0 and again.n_cached == 6
     # nothing ran: the aggregate tables are left as they are (no work), and still hold every case
     assert {name: (tmp_path / name).stat().st_mtime_ns for name in before} == before
     assert len(again.metrics) == 18
     # a different set of cases (a subset, all cached) rebuilds the aggregate for exactly those cases
-    subset = sweep(cases[:2], robot, tmp_path, progress=False)
+    subset = sweep(cases[:2], robot, tmp_path, progress=False, samples=True)
     assert subset.n_run == 0 and len(pd.read_csv(tmp_path / "metrics.csv")) == 6
-    sweep(cases, robot, tmp_path, progress=False)
+    sweep(cases, robot, tmp_path, progress=False, samples=True)
     # an interrupted sweep: one case's completion record is gone, only that case runs again
     next((tmp_path / "cases").glob("*.done.json")).unlink()
-    resumed = sweep(cases, robot, tmp_path, progress=False)
+    resumed = sweep(cases, robot, tmp_path, progress=False, samples=True)
     assert resumed.n_run == 1
     pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "metrics.csv").drop(columns=["us_per_sample"]),
                                   table.drop(columns=["us_per_sample"]))
@@ -116,7 +116,7 @@ def test_parallel_jobs_give_the_same_metrics(robot, tmp_path):
 
 def test_variant_columns_beside_the_label(robot, tmp_path):
     cases = (lc_cases([30.0], [45.0]) + lc_cases([30.0], [45.0], choice="simplified:solver=lstsq"))
-    sweep(cases, robot, tmp_path, progress=False)
+    sweep(cases, robot, tmp_path, progress=False, samples=True)
     table = read_metrics(tmp_path / "metrics.csv")
     simplified = table[table.pipeline == "simplified"]
     assert set(simplified.v_solver) == {"lstsq"} and set(simplified.v_flarm) == {"spin"}
@@ -231,7 +231,7 @@ def test_paper_comparison_pairs_simplified_with_the_typical_model(robot, tmp_pat
     """Only against the typical model proper (rods, projected velocities): a short path where both run."""
     cases = (lc_cases([45.0], [45.0], choice="simplified") + lc_cases([45.0], [45.0], choice="exudyn")
              + lc_cases([45.0], [45.0], choice="exudyn:velocity=raw"))
-    sweep(cases, robot, tmp_path, progress=False)
+    sweep(cases, robot, tmp_path, progress=False, samples=True)
     table = pd.read_csv(tmp_path / "paper_comparison.csv")
     assert list(table.chain) == [1, 2, 3] and set(table.label) == {"simplified"}
     samples = pd.read_csv(tmp_path / "samples.csv.gz", keep_default_na=False)

@@ -45,7 +45,7 @@ from pathlib import Path
 import pandas as pd
 
 from study.experiments.cases import (CASE_KEY, N_CHAINS, PATH_COLUMNS, Case, PipelineChoice, check_path_file,
-                                    parse_variants, row_variant, variant_columns)
+                                    parse_variants, path_label, row_variant, variant_columns)
 from study.errors import StudyError, VariantError
 from study.io import atomic_path, read_metrics, sha256_file, write_csv, write_json
 from study.experiments.design import PAPER_COMPARISON, PairComparison
@@ -58,6 +58,8 @@ from study.provenance import provenance
 from study.experiments.sweep.cache import (CacheEntry, aggregates_verify, cases_digest, code_fingerprint, folder_lock,
                                           remove_irregular, remove_stale_temporaries)
 from study.experiments.sweep.execute import RESULT_COLUMNS, SAMPLE_VALUES, Progress, robot_of, run_cases
+from study.experiments.sweep.store import (DEFAULT_CHECK_FRACTION, CaseStore, StoreDir, check_sample, disagreement,
+                                          labels_of, read_store, write_store)
 
 @dataclass
 class SweepResult:
@@ -70,15 +72,18 @@ class SweepResult:
     seconds: float
     failures: list[str] = field(default_factory=list)
     n_recomputed: int = 0
+    n_restored: int = 0  # cases taken from the case store
+    n_checked: int = 0  # of those, recomputed and compared with it
 
 
-def _metrics_frame(entries: list[CacheEntry]) -> pd.DataFrame:
-    """Every case's metrics in one table, the columns in a fixed order (variant columns sorted)."""
-    frames = [read_metrics(e.metrics) for e in entries]
+def _metrics_frame(frames: list[pd.DataFrame]) -> pd.DataFrame:
+    """Every case's metrics in one table, the columns in a fixed order (variant columns sorted; a variant
+    column no case has a value in, which rows of a store's wider table bring, is not one of this sweep)."""
     metrics = pd.concat(frames, ignore_index=True)
     v_cols = variant_columns(metrics.columns)
     for c in v_cols:
         metrics[c] = metrics[c].fillna("")
+    v_cols = [c for c in v_cols if (metrics[c] != "").any()]
     columns = ["label", *CASE_KEY, *v_cols, *PATH_COLUMNS, "chain", *RESULT_COLUMNS, "case"]
     return metrics.reindex(columns=columns)
 
@@ -111,21 +116,37 @@ def _write_samples(entries: list[CacheEntry], metrics: pd.DataFrame, v_cols: lis
     return rows
 
 
-def paper_comparison(entries: list[CacheEntry], metrics: pd.DataFrame,
-                     pairing: PairComparison = PAPER_COMPARISON) -> pd.DataFrame:
+def grid_pairs(keyed: Mapping[str, Case], pairing: PairComparison = PAPER_COMPARISON) -> list[tuple[str, str]]:
+    """The (subject key, against key) pairs of ``pairing`` on this grid, from the cases alone (before any
+    is run): each case of ``pairing.subject`` with the case of ``pairing.against`` on the same robot, path and
+    payload. ``paper_comparison`` evaluates exactly these (a pair whose case failed gives no rows)."""
+    against = pairing.against
+    typical_variant = variant_label(against.resolved())
+    where = lambda c: (c.robot, path_label(c.path), c.payload)  # noqa: E731
+    typical_of = {where(c): k for k, c in keyed.items()
+                  if c.pipeline == against.name and c.variant_label == typical_variant}
+    return [(k, typical_of[where(c)]) for k, c in keyed.items()
+            if c.pipeline == pairing.subject and where(c) in typical_of]
+
+
+def paper_comparison(entries: list[CacheEntry], metrics: pd.DataFrame, pairing: PairComparison = PAPER_COMPARISON,
+                     stored: Mapping[tuple[str, str], pd.DataFrame] | None = None
+                     ) -> tuple[pd.DataFrame, dict[tuple[str, str], pd.DataFrame]]:
     """Every variant of ``pairing.subject`` against ``pairing.against`` on each shared path, per chain (the
     study's declared pairing, ``study.experiments.design.PAPER_COMPARISON``: simplified against the typical
     model, the paper's Figures 6-7 as numbers). Linear in the number of cases: the other choice's samples
-    are read once per path."""
+    are read once per path. A pair in ``stored`` (the case store's) is taken as stored, not recomputed.
+    Returns the table and its rows per evaluated pair (subject key, against key)."""
     columns = ["label", "variant", "robot", "path", "plan", "elevation", "chain", "max_abs_theta_difference",
                "max_abs_omega_difference"]
+    stored = stored or {}
     by_key = {e.key: e for e in entries}
     cases = metrics.drop_duplicates("case")
     against = pairing.against
     typical = cases[(cases.pipeline == against.name) & (cases.variant == variant_label(against.resolved()))
                     & (cases.status != "failed")]
     typical_of = {(r.robot, r.path, r.payload): r.case for r in typical.itertuples()}
-    rows = []
+    rows = {}
     cols = ["t", "chain", "theta", "omega"]
     read = lambda key: pd.read_csv(by_key[key].samples, usecols=cols)  # noqa: E731
     loaded: dict[str, pd.DataFrame] = {}
@@ -133,18 +154,24 @@ def paper_comparison(entries: list[CacheEntry], metrics: pd.DataFrame,
         other = typical_of.get((r.robot, r.path, r.payload))
         if other is None:
             continue
+        if (r.case, other) in stored:
+            rows[(r.case, other)] = stored[(r.case, other)].reindex(columns=columns)
+            continue
         if other not in loaded:
             loaded = {other: read(other)}  # cases come path by path: keep one typical table at a time
         pair = pair_metrics(read(r.case), loaded[other])
         for name, value in (("elevation", r.elevation), ("plan", r.plan), ("path", r.path),
                             ("robot", r.robot), ("variant", r.variant), ("label", r.label)):
             pair.insert(0, name, value)
-        rows.append(pair)
-    return pd.concat(rows, ignore_index=True).reindex(columns=columns) if rows else pd.DataFrame(columns=columns)
+        rows[(r.case, other)] = pair.reindex(columns=columns)
+    table = pd.concat(rows.values(), ignore_index=True) if rows else pd.DataFrame(columns=columns)
+    return table, rows
 
 
 def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | Path, jobs: int = 1,
-          scheduler: str | None = None, progress: bool | None = None, options: dict | None = None) -> SweepResult:
+          scheduler: str | None = None, progress: bool | None = None, options: dict | None = None,
+          store: str | Path | None = None, store_check: float = DEFAULT_CHECK_FRACTION,
+          refresh_store: bool = False, samples: bool = False) -> SweepResult:
     """Run (or take from the verified cache) every case, then write the aggregate tables and the manifest.
 
     Parameters
@@ -160,6 +187,15 @@ def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | 
         Show a progress line; default: when stderr is a terminal.
     options : dict
         What the user asked for (written into the manifest).
+    store : path, optional
+        A case store (``study.experiments.sweep.store``): cases found there by key are taken from it, a
+        ``store_check`` share of them (at least one per label) recomputed and compared first; at the end
+        the store is rewritten with this sweep's cases (unchanged files stay untouched).
+    refresh_store : bool
+        Compute every case anew (the local cache still serves) and rewrite the store from them.
+    samples : bool
+        Also write ``samples.csv.gz`` (every case's per-sample data): every case is then computed here or
+        taken from the local cache, none from the store (it keeps no samples).
     """
     if not isinstance(jobs, int) or jobs < 1:
         raise StudyError(f"--jobs must be at least 1, got {jobs}")
@@ -179,9 +215,46 @@ def sweep(cases: list[Case], robot: Robot | Mapping[str, Robot], out_dir: str | 
     keyed = {case.key(robots[case.robot], fingerprints[case.pipeline]): case for case in cases}
     folder = SweepDir(Path(out_dir))
     start = time.monotonic()
+    store_dir = StoreDir(Path(store)) if store is not None else None
+    check_sample({}, store_check, "")  # the fraction is checked before anything is made
     with _removed_if_nothing_stored(folder) as stored:
-        result = _sweep_in(folder, keyed, robots, fingerprints, jobs, scheduler, progress, options, start, stored)
+        plan = _Plan(keyed, store_dir, store_check, refresh_store, samples)
+        result = _sweep_in(folder, plan, robots, fingerprints, jobs, scheduler, progress, options, start, stored)
     return result
+
+
+@dataclass
+class _Plan:
+    """Which cases a sweep computes and which it takes from the case store (``store.py``'s rules): a case
+    is taken from the store when the store has its key and, for a pair of the paper comparison, the pair
+    too; otherwise it is computed here (or taken from the local cache). ``checked``: store cases that are
+    also computed, to be compared with the store's rows before anything is written."""
+
+    keyed: dict[str, Case]
+    store_dir: StoreDir | None
+    check_fraction: float
+    refresh: bool
+    samples: bool
+
+    def __post_init__(self) -> None:
+        self.pairs = grid_pairs(self.keyed)
+        use = self.store_dir is not None and not self.refresh and not self.samples
+        self.store = read_store(self.store_dir) if use else CaseStore(StoreDir("."))
+        restored = {k for k in self.keyed if k in self.store}
+        # A pair's rows depend on its two keys alone: a stored pair is taken as stored; a pair the store
+        # lacks is computed here, from both cases' samples, so neither case is taken from the store.
+        self.stored_pairs = {p: self.store.pairs[p] for p in self.pairs if p in self.store.pairs}
+        for s, a in self.pairs:
+            if (s, a) not in self.stored_pairs:
+                restored -= {s, a}
+        self.restored = restored
+        self.checked = set(check_sample(labels_of([k for k in self.keyed if k in restored], self.store),
+                                        self.check_fraction, self.store.digest)) if restored else set()
+
+    def compute(self) -> list[str]:
+        """Keys computed here (or found in the local cache): every case not taken from the store, and the
+        checked ones."""
+        return [k for k in self.keyed if k not in self.restored or k in self.checked]
 
 
 @contextmanager
@@ -208,12 +281,13 @@ def _removed_if_nothing_stored(folder: SweepDir):
         raise
 
 
-def _sweep_in(folder, keyed, robots, fingerprints, jobs, scheduler, progress, options, start, stored):
+def _sweep_in(folder, plan, robots, fingerprints, jobs, scheduler, progress, options, start, stored):
     """The sweep proper, under the folder's lock (``sweep`` has checked its inputs)."""
+    keyed = plan.keyed
     with folder_lock(folder):
         remove_stale_temporaries(folder)
-        entries = [CacheEntry(folder.cases, key) for key in keyed]
-        states = {e.key: e.state() for e in entries}
+        entries = {key: CacheEntry(folder.cases, key) for key in plan.compute()}
+        states = {key: e.state() for key, e in entries.items()}
         recomputed = sum(state == "corrupt" for state in states.values())
         if recomputed:
             print(f"warning: {recomputed} cached cases in {folder.cases} failed their checksums; recomputing "
@@ -229,42 +303,78 @@ def _sweep_in(folder, keyed, robots, fingerprints, jobs, scheduler, progress, op
                 failed += int((output.metrics.status == "failed").any())
                 bar.update(done, failed)
         bar.close()
+        if plan.checked:
+            # the store vouches for its cases only as far as a recomputation agrees with it
+            fresh = _metrics_frame([read_metrics(entries[k].metrics) for k in plan.checked])
+            kept = _metrics_frame([plan.store.metrics[k] for k in plan.checked])
+            problem = disagreement(fresh, kept)
+            if problem:
+                raise StudyError(f"the case store {plan.store_dir.root} disagrees with this code on the "
+                                 f"{len(plan.checked)} cases recomputed to check it: {problem}; rebuild it "
+                                 "with delta-study sweep ... --refresh-store (make store)")
 
         digest = cases_digest(list(keyed))
         n_rows = N_CHAINS * len(keyed)
-        if not todo and aggregates_verify(folder, digest, n_rows):
+        n_run = sum(k not in plan.restored for k, _ in todo)
+        store_facts = ({"folder": str(plan.store_dir.root), "digest": plan.store.digest, "n_restored": len(plan.restored),
+                        "n_checked": len(plan.checked), "check_fraction": plan.check_fraction}
+                       if plan.restored else None)
+        if not plan.samples:
+            folder.samples.unlink(missing_ok=True)  # a table of another sweep: nothing vouches for it now
+        if not todo and aggregates_verify(folder, digest, n_rows, plan.samples,
+                                          store_facts and store_facts["digest"]) and not _store_outdated(plan):
             # A rerun over the same, unchanged cases keeps its verified tables: no work.
             metrics = read_metrics(folder.metrics)
             failures = _failures(metrics)
             return SweepResult(metrics, folder.root, len(keyed), 0, len(keyed), len(failures),
-                               time.monotonic() - start, failures)
+                               time.monotonic() - start, failures, n_restored=len(plan.restored),
+                               n_checked=len(plan.checked))
 
         # No manifest while the tables are rewritten: a kill here leaves tables nothing vouches for. A link,
         # FIFO or device at one of the tables' names is removed (the sweep writes its own file there).
         folder.manifest.unlink(missing_ok=True)
-        remove_irregular(folder.aggregates)
-        metrics = _metrics_frame(entries)
+        remove_irregular((*folder.aggregates, folder.samples))
+        local = [entries[k] for k in keyed if k not in plan.restored]
+        metrics = _metrics_frame([plan.store.metrics[k] if k in plan.restored else read_metrics(entries[k].metrics)
+                                  for k in keyed])
         v_cols = variant_columns(metrics.columns)
         write_csv(metrics, folder.metrics)
-        n_samples = _write_samples(entries, metrics, v_cols, folder.samples)
-        comparison = paper_comparison(entries, metrics)
+        tables = {"metrics.csv": {"rows": len(metrics)}}
+        if plan.samples:
+            tables["samples.csv.gz"] = {"rows": _write_samples(local, metrics, v_cols, folder.samples)}
+        comparison, pair_rows = paper_comparison(list(entries.values()), metrics, stored=plan.stored_pairs)
         write_csv(comparison, folder.paper_comparison)
+        tables["paper_comparison.csv"] = {"rows": len(comparison)}
         seconds = time.monotonic() - start
         failures = _failures(metrics)
-        tables = {"metrics.csv": {"rows": len(metrics)}, "samples.csv.gz": {"rows": n_samples},
-                  "paper_comparison.csv": {"rows": len(comparison)}}
-        for path in folder.aggregates:
+        for path in (*folder.aggregates, *((folder.samples,) if plan.samples else ())):
             tables[path.name]["sha256"] = sha256_file(path)
-        write_json({"kind": "sweep", "options": options or {}, "solver_options": _solver_options(entries, metrics),
-                    "n_cases": len(keyed), "n_run": len(todo), "n_cached": len(keyed) - len(todo),
+        solver_options = {k: (plan.store.options.get(k) if k in plan.restored else _options_of(entries[k]))
+                          for k in keyed}
+        write_json({"kind": "sweep", "options": options or {}, "solver_options": _solver_options(solver_options, metrics),
+                    "n_cases": len(keyed), "n_run": n_run, "n_cached": len(keyed) - n_run,
                     "n_recomputed": recomputed, "n_failed_cases": len(failures), "seconds": seconds,
                     "cases_digest": digest, "tables": tables, "code_fingerprints": fingerprints,
+                    "store": store_facts,
                     "robots": {name: r.to_dict() for name, r in robots.items()},
                     "robot": next(iter(robots.values())).to_dict(), "units": UNITS,
                     "pipelines": _pipeline_facts(metrics), "provenance": provenance(study_packages())},
                    folder.manifest)
-    return SweepResult(metrics, folder.root, len(keyed), len(todo), len(keyed) - len(todo), len(failures),
-                       seconds, failures, recomputed)
+        if plan.store_dir is not None:
+            every_pair = {p: pair_rows.get(p, comparison.iloc[:0]) for p in plan.pairs}
+            write_store(plan.store_dir, metrics, {k: v for k, v in solver_options.items() if v is not None},
+                        every_pair, fingerprints)
+    return SweepResult(metrics, folder.root, len(keyed), n_run, len(keyed) - n_run, len(failures),
+                       seconds, failures, recomputed, n_restored=len(plan.restored), n_checked=len(plan.checked))
+
+
+def _store_outdated(plan: _Plan) -> bool:
+    """A store was asked for and does not hold exactly this sweep's cases (it is rewritten then)."""
+    return plan.store_dir is not None and (plan.refresh or plan.restored != set(plan.keyed))
+
+
+def _options_of(entry: CacheEntry) -> dict | None:
+    return json.loads(entry.options.read_text()) if entry.options.exists() else None
 
 
 def _pipeline_facts(metrics: pd.DataFrame) -> dict:
@@ -280,13 +390,12 @@ def _pipeline_facts(metrics: pd.DataFrame) -> dict:
     return out
 
 
-def _solver_options(entries: list[CacheEntry], metrics: pd.DataFrame) -> dict:
-    """The solver settings of each pipeline and variant, as its cases recorded them."""
+def _solver_options(by_key: Mapping[str, dict | None], metrics: pd.DataFrame) -> dict:
+    """The solver settings of each pipeline and variant, as its first case recorded them."""
     out = {}
-    by_key = {e.key: e for e in entries}
     for key, label in zip(metrics.case, metrics.label):
-        if label not in out and by_key[key].options.exists():
-            out[label] = json.loads(by_key[key].options.read_text())
+        if label not in out and by_key.get(key) is not None:
+            out[label] = by_key[key]
     return out
 
 

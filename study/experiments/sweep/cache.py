@@ -23,11 +23,13 @@ from study.pipelines import REFERENCE, get_spec
 from study.provenance import CORE_PACKAGES, package_versions
 
 
-#: The study's own code every case runs (the path, the reference, the comparison, the metrics, this
-#: module); each pipeline adds its declared ``sources``. Report, figures and command line are not inputs of a case.
+#: The study's own code every case runs (the path, the reference, the comparison, the metrics, the case's
+#: execution); each pipeline adds its declared ``sources``. The sweep's bookkeeping (this cache, the case
+#: store, the aggregate tables), report, figures and command line are not inputs of a case: editing them
+#: keeps every cached and stored case.
 CORE_SOURCES = ("study/delta/robot.py", "study/delta/trajectory.py", "study/delta/kinematics.py", "study/pipelines/__init__.py",
                 "study/pipelines/spec.py", "study/experiments/cases.py", "study/pipelines/result.py", "study/experiments/metrics.py",
-                "study/experiments/compare.py", "study/experiments/sweep")
+                "study/experiments/compare.py", "study/experiments/sweep/execute.py")
 
 
 def _source_files(entry: str, root: Path) -> list[tuple[str, Path]]:
@@ -176,18 +178,23 @@ def cases_digest(keys: list[str]) -> str:
     return hashlib.sha256(" ".join(keys).encode()).hexdigest()[:20]
 
 
-def aggregates_verify(folder: SweepDir, digest: str, n_rows: int) -> bool:
-    """The aggregate tables exist, were built from exactly these cases (the manifest's digest) and are
-    the files the manifest vouches for (SHA-256), with the expected number of metrics rows."""
-    if not all(is_regular_file(p) for p in (folder.manifest, *folder.aggregates)):
+def aggregates_verify(folder: SweepDir, digest: str, n_rows: int, samples: bool = False,
+                      store_digest: str | None = None) -> bool:
+    """The aggregate tables exist, were built from exactly these cases (the manifest's digest), with the
+    per-sample table if and only if ``samples``, from the case store of ``store_digest`` (None: none), and
+    are the files the manifest vouches for (SHA-256), with the expected number of metrics rows."""
+    paths = (*folder.aggregates, *((folder.samples,) if samples else ()))
+    if not all(is_regular_file(p) for p in (folder.manifest, *paths)):
         return False
     try:
         manifest = json.loads(folder.manifest.read_text())
         tables = manifest.get("tables", {})
         if manifest.get("cases_digest") != digest or tables.get("metrics.csv", {}).get("rows") != n_rows:
             return False
+        if ("samples.csv.gz" in tables) != samples or (manifest.get("store") or {}).get("digest") != store_digest:
+            return False
         return all(path.exists() and tables.get(path.name, {}).get("sha256") == sha256_file(path)
-                   for path in folder.aggregates)
+                   for path in paths)
     except (OSError, ValueError, AttributeError):
         return False
 
@@ -217,7 +224,7 @@ def verify_tables(folder: SweepDir) -> dict:
             raise TypeError
     except (OSError, ValueError, KeyError, TypeError):
         raise StudyError(f"the sweep manifest {where} is unreadable or lacks its tables and n_cases") from None
-    for path in folder.aggregates:
+    for path in (*folder.aggregates, *((folder.samples,) if "samples.csv.gz" in tables else ())):
         entry = tables.get(path.name)
         if not isinstance(entry, dict) or "sha256" not in entry:
             raise StudyError(f"the sweep manifest {where} does not vouch for {path.name}")
