@@ -11,7 +11,8 @@ measured when the baseline was written:
   ``|value - baseline|`` of the same preset rerun under rounding-level perturbations (``PERTURBATIONS``:
   another OpenBLAS kernel, ``OPENBLAS_CORETYPE=Prescott``), measured by ``make baseline``. A ``SOLVER``
   metric sits at a solver's stopping tolerance (Exudyn's raw rates): its ``atol`` is that tolerance moved
-  to the metric's units, derived in the spec from the pipeline's own Options, per case.
+  to the metric's units, derived in the spec from the pipeline's own Options, per case; two runs may
+  differ by twice it (``SOLVER_RUNS``: each stopped within it of the same root).
 - ``CHAOTIC`` metrics (a diverging diagnostic, declared so per variant in its spec) are compared by status
   and order of magnitude only: ``|log10 |new| - log10 |old|| <= decades + SPREAD_MULTIPLE x spread``, the
   spread then measured in decades.
@@ -36,7 +37,7 @@ import pandas as pd
 from study.experiments.cases import CASE_KEY, N_CHAINS, row_variant, variant_columns
 from study.errors import ParameterError
 from study.pipelines import get_spec
-from study.pipelines.spec import CHAOTIC, QUANTITY_METRICS, Tolerance, compared_metrics
+from study.pipelines.spec import CHAOTIC, QUANTITY_METRICS, SOLVER, Tolerance, compared_metrics
 
 #: A row of metrics.csv is identified by its case and chain.
 KEY_COLUMNS = (*CASE_KEY, "chain")
@@ -45,6 +46,11 @@ KEY_COLUMNS = (*CASE_KEY, "chain")
 #: perturbations: another CPU is another set of kernels, whose roundoff moves an iteration path like the
 #: measured kernel does; a decade above the measured spread covers it without hiding a change of code.
 SPREAD_MULTIPLE = 10.0
+
+#: A SOLVER metric is compared between two runs that each stopped somewhere within the solver's tolerance
+#: of the same root: they may differ by twice the tolerance (Exudyn's raw rates moved 2.95e-7 rad/s under
+#: OpenBLAS's Prescott kernel on one case of the report's grid, beside a one-run bound of 2.3e-7).
+SOLVER_RUNS = 2.0
 
 #: The rounding-level perturbations ``make baseline`` reruns the preset under (environment variables of
 #: a separate process: OpenBLAS picks its kernels when it loads).
@@ -238,7 +244,8 @@ def compare(new: pd.DataFrame, old: pd.DataFrame, spread: pd.DataFrame | None = 
                 allowed = t.decades + SPREAD_MULTIPLE * measured
                 moved = _decades(a, b, t.atol) if np.isfinite(a) and np.isfinite(b) else np.inf
             else:
-                allowed = t.allowed(a, case) + SPREAD_MULTIPLE * measured if np.isfinite(a) else np.nan
+                allowed = (SOLVER_RUNS * t.allowed(a, case) if t.kind == SOLVER else t.allowed(a, case))
+                allowed = allowed + SPREAD_MULTIPLE * measured if np.isfinite(a) else np.nan
                 moved = abs(b - a)
             if np.isnan(a) != np.isnan(b) or not moved <= allowed:
                 rows.append({**{k: row[k] for k in keys}, "metric": metric, "kind": t.kind, "baseline": a,

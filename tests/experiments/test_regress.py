@@ -108,6 +108,21 @@ def test_exudyn_raw_rates_are_compared_against_their_newton_tolerance():
     assert projected["max_abs_alpha_error"].allowed(0.0, case) == 1e-6
 
 
+def test_two_runs_at_a_solver_tolerance_may_differ_by_twice_it(robot, tmp_path):
+    """Exudyn's raw rates: each run's Newton stops within its bound of the root, so two runs may differ by
+    SOLVER_RUNS (2) x the one-run bound: 1.9 x passes, 2.1 x fails (no spread)."""
+    sweep(lc_cases([0.0], "exudyn:velocity=raw"), robot, tmp_path, progress=False)
+    base = read_metrics(tmp_path / "metrics.csv")
+    metric = "max_abs_omega_error"
+    row = base.iloc[0]
+    bound = regress.tolerances_of(row, [c for c in base.columns if c.startswith("v_")])[metric].allowed(
+        float(row[metric]), dict(row))
+    for factor, ok in ((1.9, True), (2.1, False)):
+        moved = base.copy()
+        moved.loc[0, metric] += factor * bound
+        assert regress.compare(moved, base).ok is ok, factor
+
+
 def _committed_lumped_mass():
     """The committed baseline's and spread's lumped-mass rows, and the preset's lumped-mass cases."""
     old = regress.read_table(BASELINE.metrics, "baseline")

@@ -357,7 +357,7 @@ def test_cached_case_that_is_a_fifo_a_dev_zero_link_or_a_link_is_recomputed(robo
     first, second, third = sorted((tmp_path / "cases").glob("*.done.json"))
     key = lambda done: done.name[: -len(".done.json")]  # noqa: E731
     _replace_by_fifo(tmp_path / "cases" / f"{key(first)}.metrics.csv")
-    _replace_by_link(tmp_path / "cases" / f"{key(second)}.samples.csv.gz", "/dev/zero")
+    _replace_by_link(tmp_path / "cases" / f"{key(second)}.samples.npy", "/dev/zero")
     moved = tmp_path / "elsewhere.done.json"
     shutil.copy(third, moved)
     _replace_by_link(third, moved)

@@ -51,13 +51,14 @@ from study.io import atomic_path, read_metrics, sha256_file, write_csv, write_js
 from study.experiments.design import PAPER_COMPARISON, PairComparison
 from study.experiments.metrics import METRIC_UNITS, pair_metrics
 from study.delta.robot import Robot
-from study.paths import SweepDir
+from study.paths import BASELINE, SweepDir
 from study.pipelines import get_spec, study_packages
 from study.pipelines.result import variant_label
 from study.provenance import provenance
 from study.experiments.sweep.cache import (CacheEntry, aggregates_verify, cases_digest, code_fingerprint, folder_lock,
-                                          remove_irregular, remove_stale_temporaries)
+                                          read_samples, remove_irregular, remove_stale_temporaries)
 from study.experiments.sweep.execute import RESULT_COLUMNS, SAMPLE_VALUES, Progress, robot_of, run_cases
+from study.experiments.regress import SPREAD_FILE
 from study.experiments.sweep.store import (DEFAULT_CHECK_FRACTION, CaseStore, StoreDir, check_sample, disagreement,
                                           labels_of, read_store, write_store)
 
@@ -91,9 +92,8 @@ def _metrics_frame(frames: list[pd.DataFrame]) -> pd.DataFrame:
 def _write_samples(entries: list[CacheEntry], metrics: pd.DataFrame, v_cols: list[str], target: Path) -> int:
     """Stream every case's samples into one gzip CSV, case by case (the main process never holds them
     all). Each case's own columns (``case``, ``label``, ``CASE_KEY``, ``v_*``, ``PATH_COLUMNS``) are
-    written as one prefix per row, taken from its metrics, before the cached lines of its per-sample
-    values (shortest round-trip text, as the cache wrote them: no parse, no reformatting; it took 25 ms a
-    case). gzip level 1: the file is read back whole, and level 6 cost 1.7 x the time."""
+    written as one prefix per row, taken from its metrics, before its per-sample values (shortest
+    round-trip text). gzip level 1: the file is read back whole, and level 6 cost 1.7 x the time."""
     case_columns = ["case", "label", *CASE_KEY, *v_cols, *PATH_COLUMNS]
     first = metrics.drop_duplicates("case").set_index("case")
     rows = 0
@@ -101,18 +101,16 @@ def _write_samples(entries: list[CacheEntry], metrics: pd.DataFrame, v_cols: lis
         writer = csv.writer(fh, lineterminator="\n")
         writer.writerow([*case_columns, *SAMPLE_VALUES])
         for entry in entries:
-            # the cached file's lines are already CSV in SAMPLE_VALUES order: prefix them, no parse or format
-            with gzip.open(entry.samples, "rt", newline="") as cached:
-                lines = cached.read().splitlines()[1:]
-            if not lines:
+            samples = read_samples(entry.samples)
+            if not len(samples):
                 continue
             row = first.loc[entry.key]
-            prefix = io.StringIO()
-            csv.writer(prefix, lineterminator="").writerow(
-                [entry.key, *("" if pd.isna(row[c]) else row[c] for c in case_columns[1:])])
-            head = prefix.getvalue() + ","
-            fh.write("".join(head + line + "\n" for line in lines))
-            rows += len(lines)
+            prefix = [entry.key, *("" if pd.isna(row[c]) else row[c] for c in case_columns[1:])]
+            body = samples.to_csv(index=False, header=False, lineterminator="\n")
+            head = io.StringIO()
+            csv.writer(head, lineterminator="").writerow(prefix)
+            fh.write("".join(head.getvalue() + "," + line + "\n" for line in body.splitlines()))
+            rows += len(samples)
     return rows
 
 
@@ -148,7 +146,7 @@ def paper_comparison(entries: list[CacheEntry], metrics: pd.DataFrame, pairing: 
     typical_of = {(r.robot, r.path, r.payload): r.case for r in typical.itertuples()}
     rows = {}
     cols = ["t", "chain", "theta", "omega"]
-    read = lambda key: pd.read_csv(by_key[key].samples, usecols=cols)  # noqa: E731
+    read = lambda key: read_samples(by_key[key].samples, cols)  # noqa: E731
     loaded: dict[str, pd.DataFrame] = {}
     for r in cases[(cases.pipeline == pairing.subject) & (cases.status != "failed")].itertuples():
         other = typical_of.get((r.robot, r.path, r.payload))
@@ -307,7 +305,7 @@ def _sweep_in(folder, plan, robots, fingerprints, jobs, scheduler, progress, opt
             # the store vouches for its cases only as far as a recomputation agrees with it
             fresh = _metrics_frame([read_metrics(entries[k].metrics) for k in plan.checked])
             kept = _metrics_frame([plan.store.metrics[k] for k in plan.checked])
-            problem = disagreement(fresh, kept)
+            problem = disagreement(fresh, kept, BASELINE.root / SPREAD_FILE)
             if problem:
                 raise StudyError(f"the case store {plan.store_dir.root} disagrees with this code on the "
                                  f"{len(plan.checked)} cases recomputed to check it: {problem}; rebuild it "

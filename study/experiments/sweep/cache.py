@@ -13,11 +13,13 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from study.errors import StudyError
 from study.experiments.cases import N_CHAINS
-from study.io import read_metrics, sha256_file, write_csv, write_json
+from study.experiments.sweep.execute import SAMPLE_VALUES
+from study.io import atomic_path, read_metrics, sha256_file, write_csv, write_json
 from study.paths import ROOT, SweepDir
 from study.pipelines import REFERENCE, get_spec
 from study.provenance import CORE_PACKAGES, package_versions
@@ -99,7 +101,7 @@ class CacheEntry:
     key: str
 
     metrics = property(lambda self: self.folder / f"{self.key}.metrics.csv")
-    samples = property(lambda self: self.folder / f"{self.key}.samples.csv.gz")
+    samples = property(lambda self: self.folder / f"{self.key}.samples.npy")
     options = property(lambda self: self.folder / f"{self.key}.options.json")
     done = property(lambda self: self.folder / f"{self.key}.done.json")
 
@@ -111,12 +113,18 @@ class CacheEntry:
         """Store a ``CaseOutput``: the data files first, then ``done.json`` with their checksums: a case counts as cached only once
         that file exists and verifies. A link, FIFO or device left at one of its names is removed first."""
         remove_irregular(self.files)
-        write_csv(output.samples, self.samples, gzip_level=1)
-        write_json(output.options, self.options)
-        write_csv(output.metrics.assign(case=self.key), self.metrics)
-        write_json({"key": self.key, "metrics_rows": len(output.metrics), "samples_rows": len(output.samples),
-                    "sha256": {p.name: sha256_file(p) for p in (self.metrics, self.samples, self.options)}},
-                   self.done)
+        try:
+            write_samples(output.samples, self.samples)
+            write_json(output.options, self.options)
+            write_csv(output.metrics.assign(case=self.key), self.metrics)
+            write_json({"key": self.key, "metrics_rows": len(output.metrics), "samples_rows": len(output.samples),
+                        "sha256": {p.name: sha256_file(p) for p in (self.metrics, self.samples, self.options)}},
+                       self.done)
+        except BaseException:
+            # a full disk or Ctrl-C half-way: no file of an unfinished entry is left behind
+            for path in self.files:
+                path.unlink(missing_ok=True)
+            raise
 
     def state(self) -> str:
         """``missing`` (never finished), ``ok`` (every checksum and row count verifies) or ``corrupt``."""
@@ -135,6 +143,25 @@ class CacheEntry:
             return "corrupt"
         return "ok"
 
+
+
+def write_samples(samples: pd.DataFrame, target: Path) -> None:
+    """A case's per-sample values (``SAMPLE_VALUES``, every one a number) as one float64 array in NumPy's
+    .npy format: exact, and ~1 ms a case where CSV text cost ~40 ms (formatting 10^4 floats)."""
+    values = samples.reindex(columns=list(SAMPLE_VALUES)).to_numpy(dtype=np.float64)
+    with atomic_path(target) as tmp, open(tmp, "wb") as fh:
+        np.save(fh, values, allow_pickle=False)
+
+
+def read_samples(path: Path, columns: list[str] | None = None) -> pd.DataFrame:
+    """A case's per-sample table as ``write_samples`` stored it (``chain`` and ``rank`` as integers)."""
+    with open(path, "rb") as fh:
+        values = np.load(fh, allow_pickle=False)
+    frame = pd.DataFrame(values.reshape(-1, len(SAMPLE_VALUES)), columns=list(SAMPLE_VALUES))
+    frame["chain"] = frame["chain"].astype(np.int64)
+    if frame["rank"].notna().all():  # a pipeline without a Jacobian has no rank (NaN)
+        frame["rank"] = frame["rank"].astype(np.int64)
+    return frame[columns] if columns else frame
 
 
 @contextmanager

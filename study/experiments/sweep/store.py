@@ -183,12 +183,37 @@ def check_sample(keys_by_label: dict[str, list[str]], fraction: float, salt: str
     return chosen
 
 
-def disagreement(fresh: pd.DataFrame, stored: pd.DataFrame) -> str | None:
+def label_spread(rows: pd.DataFrame, baseline_spread: Path | None) -> pd.DataFrame | None:
+    """A spread table for ``rows`` (one row per case and chain, ``regress.KEY_COLUMNS``): per pipeline and
+    variant, the largest spread the baseline measured for each metric under another BLAS kernel
+    (``results/baseline/spread.csv``, ``make baseline``), zero for a pipeline and variant it does not hold.
+    The store was computed on one machine and is checked on another: the same allowance for rounding as the
+    regression's, taken from the cases of the same computation that the baseline measured (Exudyn's raw
+    rates moved by 3e-7 rad/s under OpenBLAS's Prescott kernel on a case outside the baseline, beside a
+    declared 2.3e-7 and a measured spread of 1.4e-8 on the baseline's cases of that variant). None without a
+    spread file: the declared tolerances alone."""
+    from study.experiments.regress import KEY_COLUMNS, read_table
+
+    if baseline_spread is None or not baseline_spread.exists():
+        return None
+    measured = read_table(baseline_spread, "baseline spread")
+    metrics = [c for c in measured.columns if c not in (*KEY_COLUMNS, "label", "case") and
+               pd.api.types.is_numeric_dtype(measured[c])]
+    worst = measured.groupby(["pipeline", "variant"])[metrics].max()
+    out = rows[list(KEY_COLUMNS)].copy()
+    joined = out.join(worst, on=["pipeline", "variant"])
+    for m in metrics:
+        out[m] = joined[m].fillna(0.0).to_numpy()
+    return out
+
+
+def disagreement(fresh: pd.DataFrame, stored: pd.DataFrame, baseline_spread: Path | None = None) -> str | None:
     """None when every recomputed row agrees with its stored row under the regression's rule (each metric's
-    declared tolerance kind, no measured spread); otherwise one line naming how many and the first."""
+    declared tolerance kind, plus ``SPREAD_MULTIPLE`` x the spread ``label_spread`` takes from the
+    baseline); otherwise one line naming how many and the first."""
     from study.experiments.regress import compare
 
-    comparison = compare(fresh, stored)
+    comparison = compare(fresh, stored, label_spread(stored, baseline_spread))
     if comparison.ok:
         return None
     if comparison.baseline_problems:
