@@ -80,13 +80,11 @@ class Comparison:
             frame = pd.DataFrame([{**labels, "chain": chain, "status": self.status, "message": self.message}
                                   for chain in range(1, N_CHAINS + 1)])
             return frame.reindex(columns=columns)
-        frame = self.metrics.copy()
-        frame["us_per_sample"] = self.result.us_per_sample
-        frame["setup_ms"] = 1e3 * self.result.setup_seconds
-        frame["status"] = self.status
-        frame["message"] = self.message
-        for key, value in labels.items():
-            frame[key] = value
+        extra = {"us_per_sample": self.result.us_per_sample, "setup_ms": 1e3 * self.result.setup_seconds,
+                 "status": self.status, "message": self.message, **labels}
+        # one concatenation: a column set one at a time cost ~0.3 ms each, ~8 ms a case with the labels
+        added = pd.DataFrame({k: [v] * len(self.metrics) for k, v in extra.items()}, index=self.metrics.index)
+        frame = pd.concat([self.metrics.drop(columns=[c for c in extra if c in self.metrics]), added], axis=1)
         return frame.reindex(columns=columns)
 
     def samples(self) -> pd.DataFrame:

@@ -129,14 +129,19 @@ PRESETS = {
             "in 0.5 s in 12 traverse directions; the torque pipelines on cycloidal lines and cycles every 30 "
             "deg with payloads 0 and 2 kg"),
     "baseline": Preset("baseline", (
-        Block(tuple(line_paths(list(_degrees(0, 360, 30)), [45.0]))),
-        Block((*line_paths(list(_degrees(0, 360, 90)), [45.0], **REST_TO_REST), PathSpec(plan=45.0, **CYCLE))),
+        Block(tuple(line_paths(list(_degrees(0, 360, 30)), [45.0])),
+              tuple(c for c in STUDY_CHOICES if c not in COSTLY_DIAGNOSTICS)),
+        # the costly diagnostics (83 % of the regression's CPU on the 30 deg lines) every 90 deg
+        Block(tuple(line_paths(list(_degrees(0, 360, 90)), [45.0])), COSTLY_DIAGNOSTICS),
+        Block((*line_paths(list(_degrees(0, 360, 90)), [45.0], **REST_TO_REST), PathSpec(plan=45.0, **CYCLE)),
+              tuple(c for c in STUDY_CHOICES if c not in COSTLY_DIAGNOSTICS)),
         Block((*line_paths([45.0], [45.0], **REST_TO_REST), PathSpec(plan=45.0, **CYCLE)), TORQUE_CHOICES,
               PAYLOADS),
         Block((*line_paths([45.0], [45.0], **REST_TO_REST), PathSpec(plan=45.0, **CYCLE)), FORWARD_CHOICES),
-    ), note="the CI regression: constant lines plan 0..330 every 30 deg at elevation 45, cycloidal lines every "
-            "90 deg and one cycle for every choice, the torque pipelines with payloads 0 and 2 kg, and the "
-            "forward-dynamics choices on one cycloidal line and the cycle"),
+    ), note="the CI regression: constant lines plan 0..330 every 30 deg at elevation 45 (the costly diagnostics "
+            "every 90 deg), cycloidal lines every 90 deg and one cycle for every choice but the costly "
+            "diagnostics, the torque pipelines with payloads 0 and 2 kg, and the forward-dynamics choices on "
+            "one cycloidal line and the cycle"),
 }
 
 

@@ -290,7 +290,7 @@ def _sweep_in(folder, plan, robots, fingerprints, jobs, scheduler, progress, opt
         if recomputed:
             print(f"warning: {recomputed} cached cases in {folder.cases} failed their checksums; recomputing "
                   "them", file=sys.stderr)
-        todo = [(key, keyed[key]) for key, state in states.items() if state != "ok"]
+        todo = _path_by_path([(key, keyed[key]) for key, state in states.items() if state != "ok"])
         bar = Progress(len(todo), sys.stderr.isatty() if progress is None else progress)
         failed = done = 0
         with closing(run_cases(todo, robots, jobs, scheduler)) as finished:  # closed: its workers stop
@@ -364,6 +364,16 @@ def _sweep_in(folder, plan, robots, fingerprints, jobs, scheduler, progress, opt
                         every_pair, fingerprints)
     return SweepResult(metrics, folder.root, len(keyed), n_run, len(keyed) - n_run, len(failures),
                        seconds, failures, recomputed, n_restored=len(plan.restored), n_checked=len(plan.checked))
+
+
+def _path_by_path(todo: list[tuple[str, Case]]) -> list[tuple[str, Case]]:
+    """The cases to run grouped path by path (each path in the order it first appears, the cases of one path
+    in grid order): a worker then meets one path's cases in a row and runs its reference once
+    (``execute._shared_reference``). The tables keep the grid's order whatever order the cases ran in."""
+    first: dict = {}
+    for _, case in todo:
+        first.setdefault((case.robot, repr(case.path), case.payload), len(first))
+    return sorted(todo, key=lambda item: first[(item[1].robot, repr(item[1].path), item[1].payload)])
 
 
 def _store_outdated(plan: _Plan) -> bool:

@@ -5,21 +5,24 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import ctypes
+import json
 import multiprocessing
 import os
 import signal
 import sys
 import time
+from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+import numpy as np
 import pandas as pd
 
 from study.blas import single_threaded_workers
 from study.delta.robot import Robot
 from study.errors import StudyError
 from study.experiments.cases import Case
-from study.experiments.compare import RUN_COLUMNS, compare
+from study.experiments.compare import RUN_COLUMNS, compare, reference_run
 from study.experiments.metrics import METRIC_COLUMNS
 
 
@@ -46,12 +49,44 @@ def robot_of(case: Case, robots: Mapping[str, Robot]) -> Robot:
     return robot
 
 
+#: Paths whose trajectory and reference run a worker keeps, most recent last: a grid's cases come path by
+#: path (every pipeline and variant of one path, then the next), so a worker meets the same path several
+#: times in a row; the reference was ~16 ms of a cheap case's ~25 ms.
+REFERENCES_KEPT = 4
+_references: OrderedDict = OrderedDict()
+
+
+def _shared_reference(case: Case, robot: Robot):
+    """The trajectory of ``case`` on ``robot`` and the reference run on it, computed once per path and robot
+    (its parameters, payload included) in this process. Their arrays are made read-only: a pipeline that
+    wrote into a shared array would fail loudly instead of changing another case's reference."""
+    key = (json.dumps(robot.to_dict(), sort_keys=True, default=str), repr(case.path))
+    if key in _references:
+        _references.move_to_end(key)
+        return _references[key]
+    trajectory = case.trajectory(robot)
+    reference = reference_run(robot, trajectory)
+    for shared in (trajectory, reference):
+        for value in vars(shared).values():
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+    _references[key] = (trajectory, reference)
+    while len(_references) > REFERENCES_KEPT:
+        _references.popitem(last=False)
+    return trajectory, reference
+
+
 def run_case(case: Case, robot: Robot) -> CaseOutput:
-    """Run one case and its loop-closure reference (``study.experiments.compare``); a failure becomes a
-    recorded row, not an exception. An unreachable path is a failure of the case rather than of the sweep.
+    """Run one case and its loop-closure reference (``study.experiments.compare``; the reference shared with
+    the other cases of its path, ``_shared_reference``); a failure becomes a recorded row, not an exception.
+    An unreachable path is a failure of the case rather than of the sweep.
     """
     labels = case.columns()
-    comparison = compare(robot, case, case.pipeline, dict(case.variant))
+    try:
+        trajectory, reference = _shared_reference(case, robot)
+    except Exception:  # recorded by compare, which meets the same failure and names it
+        trajectory, reference = case, None
+    comparison = compare(robot, trajectory, case.pipeline, dict(case.variant), reference=reference)
     metrics = comparison.metric_rows(labels)
     if comparison.failed:
         return CaseOutput(metrics, pd.DataFrame(columns=list(SAMPLE_VALUES)))
