@@ -3,26 +3,37 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
+TEST_STAMP := $(VENV)/.installed-test-stamp
 CLI    := $(BIN)/delta-study
 JOBS   ?= 2
 # The tests solve small systems: one BLAS thread each (two made the suite 96 s instead of 53 s on 2 cores).
 ONE_THREAD := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-.PHONY: setup test property run bench sweep store maps report report-check html html-check regress baseline clean
+.PHONY: setup setup-test test property run bench sweep store maps report report-check html html-check regress baseline clean
 
 setup: $(STAMP)
+setup-test: $(TEST_STAMP)
 
 # Re-install only when the project's metadata changes (editable install: code edits need no reinstall).
+# The study needs its core and the HTML renderer; the tests add pytest, hypothesis, dask and the notebook
+# kernel (~15 s more of a fresh install). --no-compile: the packages' bytecode is compiled on first import
+# instead, for the modules used only (a fresh install took 78 s with it, 54 s without).
+PIP = $(BIN)/python -m pip install --quiet --no-compile --disable-pip-version-check
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,dask,docs]'
+	$(PIP) -e '.[docs]'
 	touch $(STAMP)
 
-test: setup
+$(TEST_STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(PIP) -e '.[test,dask,docs]'
+	touch $(STAMP) $(TEST_STAMP)
+
+test: setup-test
 	$(ONE_THREAD) $(BIN)/python -m pytest -q
 
 # The long property run (hypothesis profile 'long'): random geometries and paths, every exact pipeline.
-property: setup
+property: setup-test
 	$(ONE_THREAD) $(BIN)/python -m pytest -q tests/pipelines/test_properties.py --hypothesis-profile=long
 
 # The paper's path through every pipeline: a per-chain table against the loop closure.
@@ -74,7 +85,7 @@ report-check: setup
 		$(CLI) stale --committed $$committed
 
 # The report rendered in a real browser (headless Chromium, installed here if missing).
-html-check: setup
+html-check: setup-test
 	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
 	$(BIN)/python -m pytest -q tests/report/test_html.py
 
@@ -87,6 +98,6 @@ baseline: setup
 	$(CLI) baseline --jobs $(JOBS) --reason "$(REASON)"
 
 clean:
-	rm -rf results/sweep results/paper results/maps results/convergence results/design results/forward results/regress \
+	rm -rf results/sweep results/paper results/maps results/convergence results/design results/forward results/regress results/timing \
 		results/regress-* results/bench.json report/figures/*.svg report/index.html .pytest_cache
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

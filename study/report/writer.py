@@ -433,9 +433,11 @@ def _store_line(manifest: dict) -> str:
     n, run = manifest["n_cases"], manifest["n_run"]
     if not store:
         return f"Cases: {n}, {run} computed in this run, {n - run} from the local cache."
+    now = store.get("n_checked_now", store["n_checked"])
     return (f"Cases: {n}; {store['n_restored']} taken from the committed case store `{store['folder']}` (keyed by "
-            f"their inputs and code), {store['n_checked']} of them recomputed in this run and agreeing with it "
-            f"within each metric's declared tolerance; {run} computed in this run.")
+            f"their inputs and code), {store['n_checked']} of them recomputed by this code ({now} in this run, the "
+            "rest earlier, in the local cache) and agreeing with it within each metric's declared tolerance; "
+            f"{run} computed in this run.")
 
 
 #: The steps of ``make report`` before the report itself, in the order they run.

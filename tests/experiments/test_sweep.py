@@ -188,7 +188,7 @@ def test_gutted_or_infinite_baseline_fails(robot, tmp_path):
 
 
 def test_dask_scheduler_runs_the_same_cases(robot, tmp_path):
-    distributed = pytest.importorskip("distributed")  # installed by `make setup` (extra 'dask')
+    distributed = pytest.importorskip("distributed")  # installed by `make setup-test` (extra 'dask')
     cases = lc_cases([0.0, 60.0], [20.0])
     sweep(cases, robot, tmp_path / "local", progress=False)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,

@@ -315,7 +315,8 @@ def _sweep_in(folder, plan, robots, fingerprints, jobs, scheduler, progress, opt
         n_rows = N_CHAINS * len(keyed)
         n_run = sum(k not in plan.restored for k, _ in todo)
         store_facts = ({"folder": str(plan.store_dir.root), "digest": plan.store.digest, "n_restored": len(plan.restored),
-                        "n_checked": len(plan.checked), "check_fraction": plan.check_fraction}
+                        "n_checked": len(plan.checked), "check_fraction": plan.check_fraction,
+                        "n_checked_now": sum(k in plan.checked for k, _ in todo)}
                        if plan.restored else None)
         if not plan.samples:
             folder.samples.unlink(missing_ok=True)  # a table of another sweep: nothing vouches for it now
