@@ -142,6 +142,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", default=None, help="also write the JSON to this file")
     bench.add_argument("--cold-compile", action=argparse.BooleanOptionalAction, default=True,
                        help="also time the compiled solver's kernels compiled afresh in a subprocess (~50 s)")
+    for part, what in (("forward", "forward dynamics per simulated second (~8 CPU s)"),
+                       ("control", "the closed loop per simulated second (~8 CPU s)"),
+                       ("memory", "bytes per sample against the sample limit (~8 CPU s)"),
+                       ("growth", "cost against samples per path and cases per sweep (~26 CPU s)")):
+        bench.add_argument(f"--{part}", action=argparse.BooleanOptionalAction, default=None,
+                           help=f"{what}; default: on for the whole bench, off with --pipeline")
 
     table = sub.add_parser("table", help="print a per-chain comparison of pipelines on one path")
     table.add_argument("--pipeline", action="append", default=None)
@@ -438,7 +444,12 @@ def cmd_bench(args) -> int:
     from study.io import write_json
 
     robot = _robot(args)
-    out = study_bench(robot, _trajectory(args, robot), args.pipeline, args.repeats, args.cold_compile)
+    from study.experiments.bench import PARTS
+    chosen = {p: getattr(args, p) for p in PARTS}
+    parts = None if all(v is None for v in chosen.values()) else \
+        [p for p, v in chosen.items() if v or (v is None and args.pipeline is None)]
+    out = study_bench(robot, _trajectory(args, robot), args.pipeline, args.repeats, args.cold_compile, parts,
+                      args.max_samples)
     if args.out:
         write_json(out, args.out)
     if args.json:
@@ -452,6 +463,21 @@ def cmd_bench(args) -> int:
                 extra = (f"  ({entry['ratio_to_bare_solve_66']:.2f} x bare solve)"
                          if "ratio_to_bare_solve_66" in entry else "")
                 print(f"  {name:28s} {entry['us_per_sample']:10.2f} us/sample{extra}")
+        for part, key in (("forward", "choices"), ("control", "cases")):
+            for name, entry in out.get(part, {}).get(key, {}).items():
+                if "cpu_s_per_simulated_s" in entry:
+                    print(f"  {part} {name:40s} {entry['cpu_s_per_simulated_s']:8.3f} CPU s per simulated s")
+        for name, entry in out.get("memory", {}).get("pipelines", {}).items():
+            print(f"  memory {name:26s} {entry['bytes_per_sample']:10.0f} bytes/sample")
+        if "verdict" in out.get("memory", {}):
+            print(f"  memory: {out['memory']['verdict']}")
+        growth = out.get("growth", {})
+        for name, entry in growth.get("samples", {}).get("pipelines", {}).items():
+            print(f"  growth {name:26s} exponent {entry['slope']:.2f} over {entry['samples']} samples"
+                  + (" (superlinear)" if entry["superlinear"] else "") if entry["slope"] is not None else "")
+        if growth.get("cases", {}).get("slope") is not None:
+            print(f"  growth sweep exponent {growth['cases']['slope']:.2f} over {growth['cases']['cases']} cases"
+                  + (" (superlinear)" if growth["cases"]["superlinear"] else ""))
     return 0
 
 

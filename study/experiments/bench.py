@@ -110,18 +110,32 @@ def cases_for(pipelines: list[str], variants: dict[str, dict[str, str]] | None =
     return out
 
 
+#: The sections of the bench beyond the per-sample price (``study.experiments.bench_growth``).
+PARTS = ("forward", "control", "memory", "growth")
+
+
 def study_bench(robot: Robot, trajectory: Trajectory, names: list[str] | None = None, repeats: int = 5,
-                cold_compile: bool = True) -> dict:
+                cold_compile: bool = True, parts=None, max_samples: int | None = None) -> dict:
     """The bench of ``delta-study bench``: kinematics like for like, every case on the robot without its
     mass model (no torques); then, apart under ``"torques"``, the torque pipelines with it (the cost of
     each torque pipeline). ``names`` None: every pipeline and ``design.BENCH_TOPOLOGIES``. ``cold_compile``:
-    also time the compiled kernels compiled afresh (``cold_compile_seconds``; the report does not use it)."""
+    also time the compiled kernels compiled afresh (``cold_compile_seconds``; the report does not use it).
+    ``parts``: the sections of ``PARTS`` to add (``bench_growth``), for the bare pipelines of ``names`` (their
+    default variants); None: all of them for the whole bench (``names`` None), none when ``names`` are given.
+    ``max_samples``: the sample limit the memory is compared with (default ``trajectory.MAX_SAMPLES``)."""
     from dataclasses import replace
 
+    from study.delta.trajectory import MAX_SAMPLES
+    from study.experiments.bench_growth import bench_parts
     from study.pipelines import get_spec, pipeline_names
 
     if not isinstance(repeats, int) or repeats < 1:
         raise StudyError(f"--repeats must be at least 1, got {repeats}")
+    parts = list(PARTS if names is None else ()) if parts is None else list(parts)
+    unknown = [p for p in parts if p not in PARTS]
+    if unknown:
+        raise StudyError(f"bench part {unknown[0]!r} unknown; known: {', '.join(PARTS)}")
+    whole = names is None
     names = list(names or [*pipeline_names(), *BENCH_TOPOLOGIES])
     spec_of = {n: get_spec(PipelineChoice.parse(n).name) for n in names}
     kinematic = [n for n in names if not spec_of[n].needs_inertia]
@@ -129,6 +143,9 @@ def study_bench(robot: Robot, trajectory: Trajectory, names: list[str] | None = 
     torque = [n for n in names if "tau" in spec_of[n].quantities and not spec_of[n].reference]
     if robot.inertia is not None and torque:
         out["torques"] = bench(robot, trajectory, torque, repeats=repeats, cold_compile=False)
+    bare = [n for n in names if ":" not in n and (robot.inertia is not None or not spec_of[n].needs_inertia)]
+    out.update(bench_parts(robot, bare, None if whole else sorted({PipelineChoice.parse(n).name for n in names}), parts,
+                           MAX_SAMPLES if max_samples is None else max_samples))
     return out
 
 

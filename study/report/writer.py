@@ -503,5 +503,6 @@ def _figure_sections(figures: dict) -> list[str]:
             lines += [f"- `{name}`: not drawn, its input is missing ({info['missing']}).", ""]
             continue
         png = Path(info["paths"][0]).name
-        lines += [f"![{name}](figures/{png})", "", info["caption"], "", *table_markdown(info.get("table"))]
+        lines += [f"![{name}](figures/{png})", "", info["caption"], "", *table_markdown(info.get("table")),
+                  *info.get("paragraph", [])]
     return lines

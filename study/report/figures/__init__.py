@@ -3,7 +3,8 @@ only what earlier steps wrote under ``results/`` and writes PNG and SVG into ``o
 returning the figure's paths and the numbers it shows; ``caption(data) -> str``, what to see in one to three
 sentences; and ``table(data) -> list[dict]``, the numbers per pipeline-variant (one dict a row, column name
 with its unit -> value), which the report renders under the figure (``table_markdown``). The report
-assembles them in the order of ``FIGURES``."""
+assembles them in the order of ``FIGURES`` (the growth of the bench, Figure 19, beside Figure 6's bench table).
+A module's data may carry ``paragraph``, lines the report puts under the figure's table."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import importlib
 from pathlib import Path
 
 FIGURES = ("fig1_robot", "fig2_arm_rates", "fig3_platform_rates", "fig4_sparsity", "fig5_deviation",
-           "fig6_cost", "fig7_convergence", "fig8_elevations", "fig9_workspace", "fig10_cycle_kinematics",
+           "fig6_cost", "fig19_growth", "fig7_convergence", "fig8_elevations", "fig9_workspace", "fig10_cycle_kinematics",
            "fig11_alpha_deviation", "fig12_cycle_torques", "fig13_torque_errors", "fig14_deviation_map",
            "anim_cycle",
            # the design and control study (results/design: delta-study design)

@@ -1,0 +1,350 @@
+"""The parts of ``delta-study bench`` beyond the per-sample price of inverse kinematics and dynamics: forward
+dynamics and closed-loop control per simulated second, memory per sample against the sample limit, and how
+the cost grows with the samples of a path and with the cases of a sweep. Each part is one function that
+returns one JSON section of the bench (``study_bench`` puts them under ``forward``, ``control``, ``memory``
+and ``growth``); every part is measured in the same run, BLAS on one thread (as the rest of the bench).
+
+- ``forward_cost``: CPU seconds per simulated second of every forward choice of the study
+  (``design.FORWARD_CHOICES`` with ``mode=forward``) at its default step, estimate off, by the forward
+  study's own runner (``forward_study.cost``: two run lengths of the pick-and-place cycle differenced, so
+  the set-up cancels); Exudyn, ~12 CPU s per simulated second, on a shorter stretch.
+- ``control_cost``: CPU seconds per simulated second of the closed loop (``control.simulate``, computed
+  torque) of each controller model on the reference plant and of the reference model on Pinocchio's plant,
+  two lengths of the cycle differenced the same way.
+- ``memory``: the tracemalloc peak of building a path and running each inverse pipeline on it, at two path
+  lengths: the slope is the bytes per sample, the intercept the fixed part; the sample limit times the
+  worst slope (plus its fixed part) is compared with ``MEMORY_BUDGET``.
+- ``sample_growth`` and ``case_growth``: the CPU time of one run on a short line sampled ever finer, and of
+  ``sweep`` over 10, 30 and 100 cases; the fitted exponent of the part that grows (least-squares slope of
+  log time against log size, the time of a run of two samples or a sweep of two cases taken off) and
+  ``superlinear`` when it exceeds ``SUPERLINEAR``.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import tempfile
+import time
+import tracemalloc
+
+import numpy as np
+
+from study.blas import one_thread
+from study.delta.robot import Robot
+from study.delta.trajectory import MAX_SAMPLES, PathSpec
+from study.experiments.cases import PipelineChoice
+from study.experiments.design import CYCLE_PATH
+
+#: Forward dynamics: rounds of each choice and the two stretches of the cycle differenced (s). Exudyn
+#: (~12 CPU s per simulated second at its default step) runs a stretch a third as long, as many rounds: the
+#: whole forward part costs ~4 CPU s.
+FORWARD_ROUNDS = 3
+FORWARD_SECONDS = (0.025, 0.075)
+FORWARD_SHORT = {"exudyn": (0.01, 0.03)}
+#: Closed loop: rounds and stretches of the cycle (s), each a whole number of 1 ms controller periods. The
+#: simplified controller model (one LU of its 63 x 66 Jacobian per tick) is the dear one, ~15 CPU s per
+#: simulated second; the whole control part costs ~8 CPU s.
+CONTROL_ROUNDS = 3
+CONTROL_SECONDS = (0.025, 0.075)
+#: Memory: the first 0.2 s of the paper's line sampled every 1 ms and 0.25 ms (201 and 801 samples); the dear
+#: pipelines (~1-3 ms per sample, 2.5 x that under tracemalloc) its first 0.05 s (51 and 201 samples). Both
+#: below the simplified model's 2048-sample blocks, whose temporaries grow with the samples up to a block:
+#: its slope here (~16 kB per sample) bounds the slope beyond the blocks from above (12.3 kB per sample,
+#: 8001 against 20001 samples, measured once: ~15 CPU s, too dear for every bench); MuJoCo's likewise (~12 kB
+#: per sample here, 0.86 kB between 2001 and 5001 samples). A slope of two short paths is an upper bound
+#: wherever a pipeline works in blocks; a fixed transient larger than the per-sample part would hide it.
+MEMORY_SECONDS = 0.2
+MEMORY_DTS = (1e-3, 2.5e-4)
+MEMORY_SHORT = {"exudyn": (0.05, (1e-3, 2.5e-4)), "pinocchio": (0.05, (1e-3, 2.5e-4))}
+#: The memory a path may take (bytes): a quarter of a 16 GB machine, so that a sweep's two workers and the
+#: rest of the machine fit beside it.
+MEMORY_BUDGET = 4e9
+#: Growth with the samples: the first 0.05 s of the paper's line at these sample intervals (s), rounds of
+#: each; the first two always (51 and 501 samples: Exudyn's ~5 CPU s), a finer one only when its predicted CPU
+#: (the previous interval's per sample times its samples times the rounds) is at most ``GROWTH_RUN_BUDGET_S``
+#: (Exudyn, Pinocchio and MuJoCo stop at 1e-4 s).
+GROWTH_SECONDS = 0.05
+GROWTH_DTS = (1e-3, 1e-4, 1e-5)
+GROWTH_ROUNDS = 3
+GROWTH_RUN_BUDGET_S = 5.0
+#: Growth with the cases: sweeps of these many cases (half loop-closure, half simplified, on the first 0.05 s
+#: of lines at elevation 45 deg in as many plan angles), one round each (the 100-case sweep takes ~5 CPU s).
+CASE_COUNTS = (10, 30, 100)
+CASE_PIPELINES = ("loop-closure", "simplified")
+#: A fitted exponent above this is flagged superlinear: 15 % above linear, beyond the scatter of the slope
+#: of timings of one shared machine (the exponents of linear loops measured here lie within 0.85-1.05).
+SUPERLINEAR = 1.15
+
+
+def loglog_slope(sizes, times) -> float | None:
+    """Least-squares slope of log(time) against log(size) over the positive finite pairs (None with fewer
+    than two distinct sizes)."""
+    sizes, times = np.asarray(sizes, dtype=float), np.asarray(times, dtype=float)
+    keep = np.isfinite(sizes) & np.isfinite(times) & (sizes > 0) & (times > 0)
+    if len(set(sizes[keep])) < 2:
+        return None
+    return float(np.polyfit(np.log(sizes[keep]), np.log(times[keep]), 1)[0])
+
+
+def _spread(values: list[float]) -> dict:
+    q1, q3 = np.percentile(values, [25, 75])
+    return {"median": statistics.median(values), "quartiles": [float(q1), float(q3)],
+            "runs": [float(v) for v in values]}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Forward dynamics and the closed loop, per simulated second
+# ---------------------------------------------------------------------------------------------------------
+def forward_cost(robot: Robot, names: list[str] | None = None) -> dict:
+    """CPU seconds per simulated second of every forward choice (those of pipelines in ``names``; all when
+    None), by ``forward_study.cost``."""
+    from study.experiments.forward_study import cost, forward_choices
+
+    choices = [c for c in forward_choices() if names is None or c.name in names]
+    entries = {}
+    for choice in choices:
+        seconds = FORWARD_SHORT.get(choice.name, FORWARD_SECONDS)
+        row = cost(robot, [choice], repeats=FORWARD_ROUNDS, seconds=seconds).to_dict("records")
+        if not row or not math.isfinite(row[0]["cpu_s_per_simulated_s"]):
+            entries[str(choice)] = {"status": "failed", "message": "no run of the stretch finished"}
+            continue
+        row = row[0]
+        entries[str(choice)] = {"cpu_s_per_simulated_s": row["cpu_s_per_simulated_s"],
+                                "quartiles_s": [row["iqr_low"], row["iqr_high"]],
+                                "iqr_s": row["iqr_high"] - row["iqr_low"], "rounds": int(row["repeats"]),
+                                "step_s": row["step"], "stretches_s": list(seconds),
+                                "simulated_s": row["simulated_s"], "setup_cpu_s": row["setup_cpu_s"]}
+    return {"unit": "CPU s per simulated s", "path": "the pick-and-place cycle (design.CYCLE_PATH) from rest",
+            "note": f"forward_study.cost: each engine at its default step, estimate off, runs of the first "
+                    f"{FORWARD_SECONDS[0]} and {FORWARD_SECONDS[1]} s of the cycle differenced (set-up cancels; "
+                    f"Exudyn {FORWARD_SHORT['exudyn'][0]} and {FORWARD_SHORT['exudyn'][1]} s, a third of the "
+                    f"stretch: ~12 CPU s per simulated second), median and quartiles of {FORWARD_ROUNDS} rounds, "
+                    f"CPU time (time.process_time)", "choices": entries}
+
+
+CONTROL_CASES = (*((("reference", m) for m in ("reference", "simplified", "lumped-mass", "gravity", "none"))),
+                 ("pinocchio", "reference"))
+
+
+def control_cost(robot: Robot, cases=CONTROL_CASES) -> dict:
+    """CPU seconds per simulated second of the closed loop (computed torque, default ``ControlOptions``) of
+    each (plant, controller model) of ``cases``: the first ``CONTROL_SECONDS`` of the cycle, the two run
+    lengths differenced, median of ``CONTROL_ROUNDS``; an untimed run first (caches and compiles)."""
+    from study.experiments.control import model_label, parse_model, simulate
+
+    full = CYCLE_PATH.trajectory(robot)
+    dt = float(full.t[1] - full.t[0])
+    short, long = (full.head(int(round(s / dt)) + 1) for s in CONTROL_SECONDS)
+    span = float(long.t[-1] - short.t[-1])
+    entries = {}
+    for plant, model in cases:
+        key = f"plant={plant} model={model_label(*parse_model(model))}"
+        start = time.process_time()
+        first = simulate(robot, short, model, plant=plant)
+        first_cpu = time.process_time() - start
+        per_second, statuses = [], {first.status}
+        for _ in range(CONTROL_ROUNDS):
+            cpu = []
+            for trajectory in (short, long):
+                start = time.process_time()
+                statuses.add(simulate(robot, trajectory, model, plant=plant).status)
+                cpu.append(time.process_time() - start)
+            per_second.append((cpu[1] - cpu[0]) / span)
+        spread = _spread(per_second)
+        entries[key] = {"cpu_s_per_simulated_s": spread["median"], "quartiles_s": spread["quartiles"],
+                        "iqr_s": spread["quartiles"][1] - spread["quartiles"][0], "runs_s": spread["runs"],
+                        "rounds": CONTROL_ROUNDS, "simulated_s": span, "first_run_cpu_s": first_cpu,
+                        "statuses": sorted(statuses)}
+    return {"unit": "CPU s per simulated s", "path": "the pick-and-place cycle (design.CYCLE_PATH) from rest",
+            "note": f"control.simulate, computed torque at the default options (1 kHz, 20 Hz bandwidth, plant RK4 "
+                    f"with its step-halving estimate), runs of the first {CONTROL_SECONDS[0]} and "
+                    f"{CONTROL_SECONDS[1]} s of the cycle differenced (set-up cancels), median and quartiles of "
+                    f"{CONTROL_ROUNDS} rounds, CPU time (time.process_time)", "cases": entries}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Memory per sample
+# ---------------------------------------------------------------------------------------------------------
+def _result_bytes(result) -> int:
+    """Bytes of the result's per-sample arrays (its fields and ``extra``)."""
+    total = 0
+    for name in ("t", "theta", "omega", "platform", "residual", "cond", "rank", "alpha", "tau"):
+        value = getattr(result, name)
+        total += 0 if value is None else np.asarray(value).nbytes
+    return total + sum(v.nbytes for v in result.extra.values() if isinstance(v, np.ndarray))
+
+
+def _peak(name: str, robot: Robot, spec: PathSpec) -> tuple[int, int, int]:
+    """(samples, tracemalloc peak bytes, result bytes) of building ``spec``'s path and running ``name``."""
+    from study.pipelines import run_pipeline
+
+    tracemalloc.start()
+    try:
+        trajectory = spec.trajectory(robot)
+        result = run_pipeline(name, robot, trajectory)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    return trajectory.n, peak, _result_bytes(result)
+
+
+def memory(robot: Robot, names: list[str], max_samples: int = MAX_SAMPLES, budget: float = MEMORY_BUDGET) -> dict:
+    """Bytes per sample of each inverse pipeline of ``names`` (default variants), from the tracemalloc peak
+    at two path lengths, and the worst against ``budget`` at the sample limit ``max_samples``."""
+    from study.pipelines import run_pipeline
+
+    entries = {}
+    for name in names:
+        seconds, dts = MEMORY_SHORT.get(name, (MEMORY_SECONDS, MEMORY_DTS))
+        specs = [PathSpec(duration=seconds, dt=dt) for dt in dts]
+        run_pipeline(name, robot, PathSpec(duration=0.01).trajectory(robot))  # untimed: imports, caches, compiles
+        (n0, p0, r0), (n1, p1, r1) = (_peak(name, robot, spec) for spec in specs)
+        slope = (p1 - p0) / (n1 - n0)
+        fixed = p0 - slope * n0
+        entries[name] = {"samples": [n0, n1], "peak_bytes": [p0, p1], "bytes_per_sample": slope,
+                         "fixed_bytes": fixed, "result_bytes_per_sample": r1 / n1,
+                         "bytes_at_limit": fixed + slope * max_samples,
+                         "samples_within_budget": int((budget - fixed) // slope) if slope > 0 else None}
+    worst = max(entries, key=lambda k: entries[k]["bytes_at_limit"]) if entries else None
+    out = {"unit": "bytes", "method": "tracemalloc peak of building the path and running the pipeline (default "
+           "variant, mass model on), at two path lengths: bytes_per_sample is the slope, fixed_bytes the "
+           "intercept. The peak, not the result's arrays (result_bytes_per_sample, given beside): the limit "
+           "must hold for the temporaries too. tracemalloc sees every allocation of Python and numpy (numpy "
+           "reports its buffers to it), not the engines' own C/C++ heaps (MuJoCo's mjData, Exudyn's system "
+           "and its sensors' stored samples, about as large as the numpy copy the pipeline reads them into)",
+           "paths": f"the paper's line ({MEMORY_SECONDS} s) at dt {', '.join(f'{d:g}' for d in MEMORY_DTS)} s; "
+                    + ", ".join(f"{k} its first {v[0]} s at dt {', '.join(f'{d:g}' for d in v[1])} s"
+                                for k, v in MEMORY_SHORT.items()),
+           "budget_bytes": budget, "max_samples": max_samples, "pipelines": entries}
+    if worst is not None:
+        at_limit = entries[worst]["bytes_at_limit"]
+        out.update(worst=worst, worst_bytes_per_sample=entries[worst]["bytes_per_sample"],
+                   worst_bytes_at_limit=at_limit, within_budget=bool(at_limit <= budget))
+        out["verdict"] = (f"the sample limit {max_samples} times the worst pipeline's bytes ({worst}: "
+                          f"{entries[worst]['bytes_per_sample']:.0f} B per sample) is {at_limit / 1e9:.2f} GB, "
+                          + ("within" if at_limit <= budget else "beyond") + f" the budget of {budget / 1e9:g} GB")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Growth
+# ---------------------------------------------------------------------------------------------------------
+def _timed_run(name: str, robot: Robot, trajectory):
+    """(solve_seconds, setup_seconds, CPU seconds of the whole call) of one run."""
+    from study.pipelines import run_pipeline
+
+    start = time.process_time()
+    result = run_pipeline(name, robot, trajectory)
+    return result.solve_seconds, result.setup_seconds, time.process_time() - start
+
+
+def sample_growth(robot: Robot, names: list[str]) -> dict:
+    """Per inverse pipeline of ``names`` (default variant): the CPU time of one run (``call_cpu_s``: set-up,
+    reachability check and the per-sample loop) on the first ``GROWTH_SECONDS`` of the paper's line at each
+    affordable interval of ``GROWTH_DTS``, median over ``GROWTH_ROUNDS``, and the fitted exponent ``slope``
+    of the part that grows with the samples: call_cpu_s less ``fixed_cpu_s``, the same call on a path of two
+    samples (the set-up, which would flatten the exponent at the small sizes). CPU, not wall: on a shared
+    machine a niced process's wall time swelled 20-fold, its CPU time did not.
+
+    The first round runs the intervals coarse to fine and decides which are affordable (``GROWTH_RUN_BUDGET_S``
+    on its prediction); the other rounds run every chosen size once each, in turn, so that a slow phase of the
+    machine falls on all sizes alike. ``solve_s`` beside: the pipeline's own wall time of its loop."""
+    from study.pipelines import run_pipeline
+
+    entries = {}
+    fixed_path = PathSpec(duration=1e-3, dt=1e-3).trajectory(robot)  # two samples
+    for name in names:
+        run_pipeline(name, robot, PathSpec(duration=0.01).trajectory(robot))  # untimed: caches, compiles
+        chosen, runs, skipped = [], [], []
+        for dt in GROWTH_DTS:
+            trajectory = PathSpec(duration=GROWTH_SECONDS, dt=dt).trajectory(robot)
+            if len(runs) >= 2:  # 1e-3 and 1e-4 s always (an exponent needs two sizes); finer where affordable
+                predicted = runs[-1][2] / chosen[-1].n * trajectory.n * GROWTH_ROUNDS
+                if predicted > GROWTH_RUN_BUDGET_S:
+                    skipped.append({"dt_s": dt, "samples": trajectory.n, "predicted_cpu_s": predicted})
+                    continue
+            chosen.append(trajectory)
+            runs.append(_timed_run(name, robot, trajectory))
+        rounds = [[_timed_run(name, robot, fixed_path), *runs]]
+        rounds += [[_timed_run(name, robot, t) for t in (fixed_path, *chosen)] for _ in range(GROWTH_ROUNDS - 1)]
+        solve, setup, cpu = ([statistics.median(r[k][j] for r in rounds) for k in range(1 + len(chosen))]
+                             for j in range(3))
+        samples = [t.n for t in chosen]
+        growing = [c - cpu[0] for c in cpu[1:]]
+        slope = loglog_slope(samples, growing)
+        entries[name] = {"dt_s": [float(t.t[1] - t.t[0]) for t in chosen], "samples": samples,
+                         "call_cpu_s": cpu[1:], "fixed_cpu_s": cpu[0], "growing_cpu_s": growing,
+                         "us_per_sample": [1e6 * g / n for g, n in zip(growing, samples)],
+                         "solve_s": solve[1:], "setup_s": setup[1:], "slope": slope,
+                         "superlinear": bool(slope is not None and slope > SUPERLINEAR), "skipped": skipped}
+    return {"unit": "CPU s per path (solve_s, setup_s: wall, the pipeline's own)",
+            "path": f"the first {GROWTH_SECONDS} s of the paper's line; fixed_cpu_s on its first "
+                    f"{float(fixed_path.t[-1]):g} s ({fixed_path.n} samples)", "rounds": GROWTH_ROUNDS,
+            "superlinear_above": SUPERLINEAR,
+            "note": f"median of {GROWTH_ROUNDS} interleaved rounds per size; growing_cpu_s = call_cpu_s - fixed_cpu_s, "
+                    f"us_per_sample = growing_cpu_s / samples; slope: least-squares exponent of growing_cpu_s against "
+                    f"samples (log-log; non-positive differences left out); an interval is skipped when its "
+                    f"predicted CPU exceeds {GROWTH_RUN_BUDGET_S:g} s", "pipelines": entries}
+
+
+def case_growth(robot: Robot, counts=CASE_COUNTS, pipelines=CASE_PIPELINES) -> dict:
+    """CPU and wall seconds of ``sweep`` (jobs 1, a fresh temporary folder each: no case cached) over each
+    count of cases of ``pipelines``, and the fitted exponents of both against the cases."""
+    from study.experiments.cases import build_cases
+    from study.experiments.sweep import sweep
+
+    choices = [PipelineChoice.parse(p) for p in pipelines]
+
+    def cases(n):
+        per = max(1, n // len(choices))
+        return build_cases(choices, [PathSpec(plan=360.0 * k / per, elevation=45.0, duration=GROWTH_SECONDS)
+                                     for k in range(per)])
+
+    def timed(n):
+        with tempfile.TemporaryDirectory(prefix="bench-sweep-") as folder:
+            todo = cases(n)
+            cpu, wall = time.process_time(), time.perf_counter()
+            result = sweep(todo, robot, folder, jobs=1, progress=False)
+            return len(todo), time.process_time() - cpu, time.perf_counter() - wall, result.n_failed
+
+    timed(len(choices))  # untimed: imports and the sweep's own first-use costs
+    fixed = timed(len(choices))
+    rows = [timed(n) for n in counts]
+    n_cases, cpu, wall, failed = (list(x) for x in zip(*rows))
+    growing = [c - fixed[1] for c in cpu]
+    slope = loglog_slope(n_cases, growing)
+    return {"unit": "CPU s per sweep (wall_s: wall)", "pipelines": list(pipelines), "cases": n_cases, "cpu_s": cpu,
+            "fixed_cpu_s": fixed[1], "fixed_cases": fixed[0], "growing_cpu_s": growing, "wall_s": wall,
+            "failed": failed, "slope": slope, "superlinear": bool(slope is not None and slope > SUPERLINEAR),
+            "superlinear_above": SUPERLINEAR,
+            "note": f"study.experiments.sweep.sweep, jobs 1, a fresh temporary folder per sweep (nothing cached), "
+                    f"half the cases each pipeline on the first {GROWTH_SECONDS} s of lines at elevation 45 deg, "
+                    f"one round per count; growing_cpu_s = cpu_s - fixed_cpu_s (a sweep of {fixed[0]} cases); "
+                    f"slope: least-squares exponent of growing_cpu_s against cases (log-log)"}
+
+
+def growth(robot: Robot, names: list[str]) -> dict:
+    return {"samples": sample_growth(robot, names), "cases": case_growth(robot)}
+
+
+def bench_parts(robot: Robot, inverse: list[str], forward_names: list[str] | None, parts, max_samples: int) -> dict:
+    """The sections of ``parts`` (``forward``, ``control``, ``memory``, ``growth``) for the inverse pipelines
+    ``inverse`` and the forward choices of ``forward_names`` (None: all), each with the CPU seconds it took."""
+    out = {}
+    with one_thread(respect_user=False):
+        for part in parts:
+            start = time.process_time()
+            if part in ("forward", "control") and robot.inertia is None:
+                out[part] = {"status": "skipped", "message": "the robot has no mass model"}
+                continue
+            if part == "forward":
+                out[part] = forward_cost(robot, forward_names)
+            elif part == "control":
+                out[part] = control_cost(robot)
+            elif part == "memory":
+                out[part] = memory(robot, inverse, max_samples)
+            elif part == "growth":
+                out[part] = growth(robot, inverse)
+            out[part]["bench_cpu_s"] = time.process_time() - start
+    return out

@@ -1,0 +1,86 @@
+"""Figure 19: how the cost of a path grows with its samples, per inverse pipeline (log-log), from the
+``growth`` section of the bench run (``study.experiments.bench_growth``); beside the bench table, one
+paragraph with the bench's forward, closed-loop and memory figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from study.paths import ResultsDir
+from study.pipelines import get_spec
+from study.report.figures.common import Series, legend_outside, plt, save
+
+
+def make(results: Path, out: Path) -> dict:
+    bench = json.loads(ResultsDir(results).bench.read_text())
+    growth = bench.get("growth", {})
+    pipelines = {k: v for k, v in growth.get("samples", {}).get("pipelines", {}).items() if v.get("samples")}
+    if not pipelines:
+        raise FileNotFoundError(f"{ResultsDir(results).bench}: no growth section (delta-study bench --growth)")
+    fig, ax = plt.subplots(figsize=(6.5, 4.0), layout="constrained")
+    labels = {}
+    for name, entry in pipelines.items():
+        series = Series.of(name, get_spec(name).defaults())
+        labels[name] = series.label
+        ax.plot(entry["samples"], entry["call_cpu_s"], **series.kw())
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("samples per path (the first 0.05 s of the paper's line, dt 1 ms to 10 µs)")
+    ax.set_ylabel("CPU s per path (median of the rounds)")
+    ax.set_title("Cost against samples")
+    legend_outside(fig, ncol=3)
+    return {"paths": save(fig, out, "fig19_growth"), "pipelines": pipelines, "labels": labels,
+            "cases": growth.get("cases"), "paragraph": _paragraph(bench)}
+
+
+def _paragraph(bench: dict) -> list[str]:
+    """One paragraph of the bench's other sections (forward, control, memory), when they are there."""
+    parts = []
+    forward = {k: v["cpu_s_per_simulated_s"] for k, v in bench.get("forward", {}).get("choices", {}).items()
+               if "cpu_s_per_simulated_s" in v}
+    if forward:
+        cheap, dear = min(forward, key=forward.get), max(forward, key=forward.get)
+        parts.append(f"forward dynamics costs {forward[cheap]:.2g} (`{cheap}`) to {forward[dear]:.2g} (`{dear}`) CPU s "
+                     "per simulated second at each engine's default step")
+    control = {k: v["cpu_s_per_simulated_s"] for k, v in bench.get("control", {}).get("cases", {}).items()
+               if "cpu_s_per_simulated_s" in v}
+    if control:
+        cheap, dear = min(control, key=control.get), max(control, key=control.get)
+        parts.append(f"the closed loop at 1 kHz {control[cheap]:.2g} (`{cheap}`) to {control[dear]:.2g} (`{dear}`) "
+                     "CPU s per simulated second")
+    memory = bench.get("memory", {})
+    if "verdict" in memory:
+        parts.append(f"in memory, {memory['verdict']}")
+    if not parts:
+        return []
+    return ["The same bench run, beyond the price per sample: " + "; ".join(parts) + ".", ""]
+
+
+def caption(data: dict) -> str:
+    slopes = {k: v["slope"] for k, v in data["pipelines"].items() if v.get("slope") is not None}
+    text = ("**Figure 19.** CPU seconds of one path against its samples, per inverse pipeline, in one bench run "
+            "(log-log; a straight line of slope 1 is a cost linear in the samples)")
+    if slopes:
+        steep = [data["labels"][k] for k, v in data["pipelines"].items() if v.get("superlinear")]
+        text += (f": fitted exponents {min(slopes.values()):.2f} to {max(slopes.values()):.2f}, "
+                 + (f"superlinear: {', '.join(f'`{s}`' for s in steep)}" if steep else "none superlinear"))
+    cases = data.get("cases") or {}
+    if cases.get("slope") is not None:
+        text += f"; a sweep's cost against its cases (10 to 100) has exponent {cases['slope']:.2f}"
+    return text + "."
+
+
+def table(data: dict) -> list[dict]:
+    rows = [{"pipeline-variant": data["labels"][k], "samples": " / ".join(str(n) for n in v["samples"]),
+             "CPU seconds per path": " / ".join(f"{s:.3g}" for s in v["call_cpu_s"]),
+             "exponent": f"{v['slope']:.2f}" if v.get("slope") is not None else "n/a",
+             "superlinear": v.get("superlinear")} for k, v in data["pipelines"].items()]
+    cases = data.get("cases") or {}
+    if cases.get("cases"):
+        rows.append({"pipeline-variant": "sweep of " + " + ".join(cases["pipelines"]),
+                     "samples": " / ".join(f"{n} cases" for n in cases["cases"]),
+                     "CPU seconds per path": " / ".join(f"{s:.3g}" for s in cases["cpu_s"]) + " per sweep",
+                     "exponent": f"{cases['slope']:.2f}" if cases.get("slope") is not None else "n/a",
+                     "superlinear": cases.get("superlinear")})
+    return rows

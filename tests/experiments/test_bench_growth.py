@@ -1,0 +1,147 @@
+"""The bench's sections beyond the price per sample (``study.experiments.bench_growth``): forward dynamics and
+the closed loop per simulated second, memory per sample, growth with samples and cases. Timings are never
+asserted: the tests check that every figure is there, positive and finite, in consistent units (a slope
+recomputed from the stored times is the stored slope), and the memory against a known allocation. Each part
+runs here on shortened settings (monkeypatched constants): the bench's own take ~50 CPU s."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from study import pipelines
+from study.cli import main
+from study.errors import StudyError
+from study.experiments import bench_growth as bg
+from study.experiments.bench import study_bench
+
+
+def _positive(x) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
+
+
+def test_loglog_slope_is_the_exponent_of_a_power_law():
+    # time = c n^k exactly: the least-squares slope of the logs is k to rounding (1e-12 on O(1) logs)
+    n = np.array([51.0, 501.0, 5001.0])
+    for k in (0.5, 1.0, 1.7):
+        assert bg.loglog_slope(n, 3e-6 * n**k) == pytest.approx(k, abs=1e-12)
+    assert bg.loglog_slope([10], [1.0]) is None  # one size: no exponent
+    assert bg.loglog_slope([10, 100], [1.0, -1.0]) is None  # a non-positive time is left out
+
+
+def test_forward_and_control_per_simulated_second(robot, monkeypatch):
+    monkeypatch.setattr(bg, "FORWARD_ROUNDS", 2)
+    monkeypatch.setattr(bg, "FORWARD_SECONDS", (0.005, 0.015))
+    monkeypatch.setattr(bg, "CONTROL_ROUNDS", 2)
+    monkeypatch.setattr(bg, "CONTROL_SECONDS", (0.005, 0.015))
+    forward = bg.forward_cost(robot, ["loop-closure"])
+    assert list(forward["choices"]) == ["loop-closure:mode=forward"]
+    entry = forward["choices"]["loop-closure:mode=forward"]
+    assert _positive(entry["cpu_s_per_simulated_s"]) and entry["rounds"] == 2
+    low, high = entry["quartiles_s"]
+    assert low <= entry["cpu_s_per_simulated_s"] <= high and entry["iqr_s"] == pytest.approx(high - low)
+    # the differenced stretch is the two run lengths apart (s): 0.015 - 0.005 to the sample rounding
+    assert entry["simulated_s"] == pytest.approx(0.01, abs=1e-12)
+    assert forward["unit"] == "CPU s per simulated s"
+
+    control = bg.control_cost(robot, cases=(("reference", "none"), ("reference", "gravity")))
+    assert set(control["cases"]) == {"plant=reference model=none", "plant=reference model=gravity"}
+    for entry in control["cases"].values():
+        assert _positive(entry["cpu_s_per_simulated_s"]) and entry["statuses"] == ["ok"]
+        assert entry["cpu_s_per_simulated_s"] == pytest.approx(float(np.median(entry["runs_s"])), rel=1e-12)
+        assert entry["simulated_s"] == pytest.approx(0.01, abs=1e-12)
+
+
+BALLAST_DOUBLES = 100  # per sample: 800 bytes held through the whole run
+
+
+@pytest.fixture
+def ballast():
+    """A pipeline that is the loop closure plus an (n, 100) float array allocated before its run and kept in
+    its result: its memory per sample is the loop closure's plus 800 bytes, known in advance."""
+    from study.pipelines import loop_closure
+    from study.pipelines.spec import PipelineSpec, absolute
+
+    def run(robot, trajectory, variant, options=None):
+        extra = np.ones((trajectory.n, BALLAST_DOUBLES))
+        result = loop_closure.run(robot, trajectory, {})
+        result.pipeline, result.variant = "ballast", dict(variant)
+        result.extra["ballast"] = extra
+        return result
+
+    pipelines.register(PipelineSpec(name="ballast", run=run, variants={"load": ("on",)},
+                                    tolerances=lambda variant: absolute(theta=1e-12, omega=1e-11),
+                                    label="ballast", colour="tab:cyan", summary="a test's ballast",
+                                    sources=(__file__,)))
+    yield
+    pipelines.unregister("ballast")
+
+
+def test_memory_per_sample_against_a_known_allocation(robot, ballast):
+    out = bg.memory(robot, ["loop-closure", "ballast"], max_samples=200_000, budget=4e9)
+    lc, heavy = out["pipelines"]["loop-closure"], out["pipelines"]["ballast"]
+    # tracemalloc counts the bytes asked for: the ballast adds exactly 8 * 100 bytes per sample (its array
+    # header is a fixed part and cancels in the slope); 1 B of slack for the division's rounding
+    assert heavy["bytes_per_sample"] - lc["bytes_per_sample"] == pytest.approx(8 * BALLAST_DOUBLES, abs=1.0)
+    assert heavy["result_bytes_per_sample"] - lc["result_bytes_per_sample"] == 8 * BALLAST_DOUBLES
+    for entry in (lc, heavy):
+        (n0, n1), (p0, p1) = entry["samples"], entry["peak_bytes"]
+        assert entry["bytes_per_sample"] == pytest.approx((p1 - p0) / (n1 - n0), rel=1e-12)
+        assert entry["bytes_at_limit"] == pytest.approx(entry["fixed_bytes"] + 200_000 * entry["bytes_per_sample"])
+        assert p1 >= entry["result_bytes_per_sample"] * n1  # the peak holds the result it returns
+    assert out["worst"] == "ballast" and out["within_budget"] is True and "within" in out["verdict"]
+    # a budget below the worst path at the limit is said to be exceeded, with the samples that would fit
+    small = bg.memory(robot, ["ballast"], max_samples=200_000, budget=1e8)
+    assert small["within_budget"] is False and "beyond" in small["verdict"]
+    fits = small["pipelines"]["ballast"]["samples_within_budget"]
+    entry = small["pipelines"]["ballast"]
+    assert entry["fixed_bytes"] + fits * entry["bytes_per_sample"] <= 1e8 < \
+        entry["fixed_bytes"] + (fits + 1) * entry["bytes_per_sample"]
+
+
+def test_growth_slopes_are_those_of_the_stored_times(robot, monkeypatch):
+    monkeypatch.setattr(bg, "GROWTH_SECONDS", 0.02)
+    monkeypatch.setattr(bg, "GROWTH_DTS", (1e-3, 5e-4, 2.5e-4))
+    monkeypatch.setattr(bg, "GROWTH_ROUNDS", 2)
+    samples = bg.sample_growth(robot, ["loop-closure"])
+    entry = samples["pipelines"]["loop-closure"]
+    assert entry["samples"] == [21, 41, 81] and entry["dt_s"] == pytest.approx([1e-3, 5e-4, 2.5e-4])
+    assert all(_positive(x) for x in entry["call_cpu_s"]) and _positive(entry["fixed_cpu_s"])
+    assert entry["growing_cpu_s"] == pytest.approx([c - entry["fixed_cpu_s"] for c in entry["call_cpu_s"]])
+    keep = [(n, g) for n, g in zip(entry["samples"], entry["growing_cpu_s"]) if g > 0]
+    if len(keep) >= 2:  # an independent fit of the stored numbers is the stored exponent
+        n, g = np.array(keep, dtype=float).T
+        assert entry["slope"] == pytest.approx(np.polyfit(np.log(n), np.log(g), 1)[0], rel=1e-9)
+        assert entry["superlinear"] == (entry["slope"] > bg.SUPERLINEAR)
+    assert entry["us_per_sample"] == pytest.approx([1e6 * g / n for g, n in zip(entry["growing_cpu_s"],
+                                                                                 entry["samples"])])
+
+    cases = bg.case_growth(robot, counts=(2, 4, 6), pipelines=("loop-closure",))
+    assert cases["cases"] == [2, 4, 6] and cases["failed"] == [0, 0, 0]
+    assert all(_positive(x) for x in cases["cpu_s"] + cases["wall_s"])
+    keep = [(n, c - cases["fixed_cpu_s"]) for n, c in zip(cases["cases"], cases["cpu_s"]) if c > cases["fixed_cpu_s"]]
+    if len(keep) >= 2:
+        n, g = np.array(keep, dtype=float).T
+        assert cases["slope"] == pytest.approx(np.polyfit(np.log(n), np.log(g), 1)[0], rel=1e-9)
+
+
+def test_bench_parts_are_chosen_and_checked(robot, paper_path):
+    with pytest.raises(StudyError, match="bench part 'speed' unknown"):
+        study_bench(robot, paper_path.head(3), ["loop-closure"], repeats=1, cold_compile=False, parts=["speed"])
+    # with pipelines named, no part unless asked; the sections keep out of the per-sample entries' way
+    out = study_bench(robot, paper_path.head(3), ["loop-closure"], repeats=1, cold_compile=False)
+    assert not {"forward", "control", "memory", "growth"} & set(out)
+
+
+def test_cli_bench_memory_json(capsys, tmp_path):
+    target = tmp_path / "b.json"
+    assert main(["bench", "--pipeline", "loop-closure", "--repeats", "1", "--duration", "0.01", "--memory",
+                 "--max-samples", "1000", "--out", str(target)]) == 0
+    out = json.loads(target.read_text())
+    assert set(out) >= {"loop-closure", "memory"} and "growth" not in out and "forward" not in out
+    memory = out["memory"]
+    assert memory["max_samples"] == 1000 and list(memory["pipelines"]) == ["loop-closure"]
+    assert _positive(memory["pipelines"]["loop-closure"]["bytes_per_sample"])
+    assert _positive(memory["bench_cpu_s"])
+    assert "bytes/sample" in capsys.readouterr().out
