@@ -473,8 +473,9 @@ def cmd_bench(args) -> int:
             print(f"  memory: {out['memory']['verdict']}")
         growth = out.get("growth", {})
         for name, entry in growth.get("samples", {}).get("pipelines", {}).items():
-            print(f"  growth {name:26s} exponent {entry['slope']:.2f} over {entry['samples']} samples"
-                  + (" (superlinear)" if entry["superlinear"] else "") if entry["slope"] is not None else "")
+            if entry["slope"] is not None:
+                print(f"  growth {name:26s} exponent {entry['slope']:.2f} over {entry['samples']} samples"
+                      + (" (superlinear)" if entry["superlinear"] else ""))
         if growth.get("cases", {}).get("slope") is not None:
             print(f"  growth sweep exponent {growth['cases']['slope']:.2f} over {growth['cases']['cases']} cases"
                   + (" (superlinear)" if growth["cases"]["superlinear"] else ""))
