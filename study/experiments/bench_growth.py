@@ -216,7 +216,10 @@ def memory(robot: Robot, names: list[str], max_samples: int = MAX_SAMPLES, budge
            "paths": f"the paper's line ({MEMORY_SECONDS} s) at dt {', '.join(f'{d:g}' for d in MEMORY_DTS)} s; "
                     + ", ".join(f"{k} its first {v[0]} s at dt {', '.join(f'{d:g}' for d in v[1])} s"
                                 for k, v in MEMORY_SHORT.items()),
-           "budget_bytes": budget, "max_samples": max_samples, "pipelines": entries}
+           "budget_bytes": budget, "max_samples": max_samples,
+           "limit_set_in": "study.delta.trajectory.MAX_SAMPLES (200000; --max-samples, PathSpec.max_samples), "
+                           "checked by trajectory.sample_times before any path is built",
+           "pipelines": entries}
     if worst is not None:
         at_limit = entries[worst]["bytes_at_limit"]
         out.update(worst=worst, worst_bytes_per_sample=entries[worst]["bytes_per_sample"],
