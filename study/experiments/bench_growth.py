@@ -63,14 +63,18 @@ MEMORY_BUDGET = 4e9
 #: Growth with the samples: the first 0.05 s of the paper's line at these sample intervals (s), rounds of
 #: each; the first two always (51 and 501 samples: Exudyn's ~5 CPU s), a finer one only when its predicted CPU
 #: (the previous interval's per sample times its samples times the rounds) is at most ``GROWTH_RUN_BUDGET_S``
-#: (Exudyn, Pinocchio and MuJoCo stop at 1e-4 s).
+#: (Exudyn, Pinocchio and MuJoCo stop at 1e-4 s, the simplified model at 1e-5 s; the closed forms, ~10-20 us
+#: per sample, reach 1e-6 s: 50001 samples, where their cost is well clear of the fixed part).
 GROWTH_SECONDS = 0.05
-GROWTH_DTS = (1e-3, 1e-4, 1e-5)
+GROWTH_DTS = (1e-3, 1e-4, 1e-5, 1e-6)
 GROWTH_ROUNDS = 3
 GROWTH_RUN_BUDGET_S = 5.0
 #: Growth with the cases: sweeps of these many cases (half loop-closure, half simplified, on the first 0.05 s
-#: of lines at elevation 45 deg in as many plan angles), one round each (the 100-case sweep takes ~5 CPU s).
+#: of lines at elevation 45 deg in as many plan angles), the least CPU of ``CASE_ROUNDS`` rounds each (the
+#: 100-case sweep takes ~5 CPU s; the noise of a CPU time is interruptions and cache pollution, which only add:
+#: with one round the 10-case sweep once cost 0.88 s and the 30-case 1.29, an exponent of 0.74 for ~0.98).
 CASE_COUNTS = (10, 30, 100)
+CASE_ROUNDS = 2
 CASE_PIPELINES = ("loop-closure", "simplified")
 #: A fitted exponent above this is flagged superlinear: 15 % above linear, beyond the scatter of the slope
 #: of timings of one shared machine (the exponents of linear loops measured here lie within 0.85-1.05).
@@ -275,9 +279,15 @@ def sample_growth(robot: Robot, names: list[str]) -> dict:
                              for j in range(3))
         samples = [t.n for t in chosen]
         growing = [c - cpu[0] for c in cpu[1:]]
-        slope = loglog_slope(samples, growing)
+        # The fit keeps the sizes whose growing part is at least the fixed part taken off: below it the
+        # difference is within the scatter of the two timings (the closed forms' 51 samples: ~1 ms less ~3 ms
+        # of set-up and reachability check); all positive ones when fewer than two are left.
+        fitted = [g >= cpu[0] for g in growing]
+        if sum(fitted) < 2:
+            fitted = [g > 0 for g in growing]
+        slope = loglog_slope([n for n, f in zip(samples, fitted) if f], [g for g, f in zip(growing, fitted) if f])
         entries[name] = {"dt_s": [float(t.t[1] - t.t[0]) for t in chosen], "samples": samples,
-                         "call_cpu_s": cpu[1:], "fixed_cpu_s": cpu[0], "growing_cpu_s": growing,
+                         "call_cpu_s": cpu[1:], "fixed_cpu_s": cpu[0], "growing_cpu_s": growing, "fitted": fitted,
                          "us_per_sample": [1e6 * g / n for g, n in zip(growing, samples)],
                          "solve_s": solve[1:], "setup_s": setup[1:], "slope": slope,
                          "superlinear": bool(slope is not None and slope > SUPERLINEAR), "skipped": skipped}
@@ -287,7 +297,7 @@ def sample_growth(robot: Robot, names: list[str]) -> dict:
             "superlinear_above": SUPERLINEAR,
             "note": f"median of {GROWTH_ROUNDS} interleaved rounds per size; growing_cpu_s = call_cpu_s - fixed_cpu_s, "
                     f"us_per_sample = growing_cpu_s / samples; slope: least-squares exponent of growing_cpu_s against "
-                    f"samples (log-log; non-positive differences left out); an interval is skipped when its "
+                    f"samples (log-log) over the sizes marked fitted (growing_cpu_s at least fixed_cpu_s, else every positive one); an interval is skipped when its "
                     f"predicted CPU exceeds {GROWTH_RUN_BUDGET_S:g} s", "pipelines": entries}
 
 
@@ -312,9 +322,13 @@ def case_growth(robot: Robot, counts=CASE_COUNTS, pipelines=CASE_PIPELINES) -> d
             return len(todo), time.process_time() - cpu, time.perf_counter() - wall, result.n_failed
 
     timed(len(choices))  # untimed: imports and the sweep's own first-use costs
-    fixed = timed(len(choices))
-    rows = [timed(n) for n in counts]
-    n_cases, cpu, wall, failed = (list(x) for x in zip(*rows))
+    sizes = (len(choices), *counts)  # the first: the fixed part, a sweep of one case per pipeline
+    rounds = [[timed(n) for n in sizes] for _ in range(CASE_ROUNDS)]
+    n_all = [rounds[0][k][0] for k in range(len(sizes))]
+    cpu_all, wall_all = ([min(r[k][j] for r in rounds) for k in range(len(sizes))] for j in (1, 2))
+    failed = [max(r[k][3] for r in rounds) for k in range(1, len(sizes))]
+    fixed = (n_all[0], cpu_all[0])
+    n_cases, cpu, wall = n_all[1:], cpu_all[1:], wall_all[1:]
     growing = [c - fixed[1] for c in cpu]
     slope = loglog_slope(n_cases, growing)
     return {"unit": "CPU s per sweep (wall_s: wall)", "pipelines": list(pipelines), "cases": n_cases, "cpu_s": cpu,
@@ -323,7 +337,7 @@ def case_growth(robot: Robot, counts=CASE_COUNTS, pipelines=CASE_PIPELINES) -> d
             "superlinear_above": SUPERLINEAR,
             "note": f"study.experiments.sweep.sweep, jobs 1, a fresh temporary folder per sweep (nothing cached), "
                     f"half the cases each pipeline on the first {GROWTH_SECONDS} s of lines at elevation 45 deg, "
-                    f"one round per count; growing_cpu_s = cpu_s - fixed_cpu_s (a sweep of {fixed[0]} cases); "
+                    f"the least of {CASE_ROUNDS} rounds per count (CPU and wall apart); growing_cpu_s = cpu_s - fixed_cpu_s (a sweep of {fixed[0]} cases); "
                     f"slope: least-squares exponent of growing_cpu_s against cases (log-log)"}
 
 

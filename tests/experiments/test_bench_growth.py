@@ -109,7 +109,10 @@ def test_growth_slopes_are_those_of_the_stored_times(robot, monkeypatch):
     assert entry["samples"] == [21, 41, 81] and entry["dt_s"] == pytest.approx([1e-3, 5e-4, 2.5e-4])
     assert all(_positive(x) for x in entry["call_cpu_s"]) and _positive(entry["fixed_cpu_s"])
     assert entry["growing_cpu_s"] == pytest.approx([c - entry["fixed_cpu_s"] for c in entry["call_cpu_s"]])
-    keep = [(n, g) for n, g in zip(entry["samples"], entry["growing_cpu_s"]) if g > 0]
+    # the fitted sizes follow the rule: growing part at least the fixed part, else every positive one
+    rule = [g >= entry["fixed_cpu_s"] for g in entry["growing_cpu_s"]]
+    assert entry["fitted"] == (rule if sum(rule) >= 2 else [g > 0 for g in entry["growing_cpu_s"]])
+    keep = [(n, g) for n, g, f in zip(entry["samples"], entry["growing_cpu_s"], entry["fitted"]) if f]
     if len(keep) >= 2:  # an independent fit of the stored numbers is the stored exponent
         n, g = np.array(keep, dtype=float).T
         assert entry["slope"] == pytest.approx(np.polyfit(np.log(n), np.log(g), 1)[0], rel=1e-9)

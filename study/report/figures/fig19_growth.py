@@ -26,7 +26,7 @@ def make(results: Path, out: Path) -> dict:
         ax.plot(entry["samples"], entry["call_cpu_s"], **series.kw())
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("samples per path (the first 0.05 s of the paper's line, dt 1 ms to 10 µs)")
+    ax.set_xlabel("samples per path (the first 0.05 s of the paper's line, dt 1 ms to 1 µs)")
     ax.set_ylabel("CPU s per path (median of the rounds)")
     ax.set_title("Cost against samples")
     legend_outside(fig, ncol=3)
