@@ -9,7 +9,7 @@ from pathlib import Path
 
 from study.paths import ResultsDir
 from study.pipelines import get_spec
-from study.report.figures.common import Series, legend_outside, plt, save
+from study.report.figures.common import DECORATION, Series, legend_outside, plt, save
 
 
 def make(results: Path, out: Path) -> dict:
@@ -24,6 +24,13 @@ def make(results: Path, out: Path) -> dict:
         series = Series.of(name, get_spec(name).defaults())
         labels[name] = series.label
         ax.plot(entry["samples"], entry["call_cpu_s"], **series.kw())
+    # a neutral guide of slope 1 (a cost linear in the samples) through the smallest of the largest points
+    n_max = max(n for e in pipelines.values() for n in e["samples"])
+    anchor = min(e["call_cpu_s"][-1] / e["samples"][-1] for e in pipelines.values())
+    ax.plot([min(e["samples"][0] for e in pipelines.values()), n_max],
+            [anchor * min(e["samples"][0] for e in pipelines.values()) / 3, anchor * n_max / 3],
+            color=DECORATION, ls=":", lw=1.0, label="_slope 1")
+    ax.text(n_max, anchor * n_max / 3, "slope 1", fontsize=7, color=DECORATION, ha="right", va="top")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("samples per path (the first 0.05 s of the paper's line, dt 1 ms to 1 µs)")
