@@ -118,7 +118,7 @@ def forward_cost(robot: Robot, names: list[str] | None = None) -> dict:
                                 "quartiles_s": [row["iqr_low"], row["iqr_high"]],
                                 "iqr_s": row["iqr_high"] - row["iqr_low"], "rounds": int(row["repeats"]),
                                 "step_s": row["step"], "stretches_s": list(seconds),
-                                "simulated_s": row["simulated_s"], "setup_cpu_s": row["setup_cpu_s"]}
+                                "simulated_s": row["simulated_s"]}  # not its setup_cpu_s: a difference, at times < 0
     return {"unit": "CPU s per simulated s", "path": "the pick-and-place cycle (design.CYCLE_PATH) from rest",
             "note": f"forward_study.cost: each engine at its default step, estimate off, runs of the first "
                     f"{FORWARD_SECONDS[0]} and {FORWARD_SECONDS[1]} s of the cycle differenced (set-up cancels; "
