@@ -142,10 +142,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", default=None, help="also write the JSON to this file")
     bench.add_argument("--cold-compile", action=argparse.BooleanOptionalAction, default=True,
                        help="also time the compiled solver's kernels compiled afresh in a subprocess (~50 s)")
-    for part, what in (("forward", "forward dynamics per simulated second (~8 CPU s)"),
-                       ("control", "the closed loop per simulated second (~8 CPU s)"),
-                       ("memory", "bytes per sample against the sample limit (~8 CPU s)"),
-                       ("growth", "cost against samples per path and cases per sweep (~26 CPU s)")):
+    for part, what in (("forward", "forward dynamics per simulated second (~3 CPU s)"),
+                       ("control", "the closed loop per simulated second (~5 CPU s)"),
+                       ("memory", "bytes per sample against the sample limit (~5 CPU s)"),
+                       ("growth", "cost against samples per path and cases per sweep (~25 CPU s)")):
         bench.add_argument(f"--{part}", action=argparse.BooleanOptionalAction, default=None,
                            help=f"{what}; default: on for the whole bench, off with --pipeline")
 

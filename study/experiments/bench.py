@@ -12,7 +12,9 @@ per-sample loop of the pipeline, model set-up excluded), with the interquartile 
 ratios are of medians. BLAS runs one thread (threadpoolctl) for the whole measurement: numbers of a
 single-threaded solve, not of two threads fighting over two shared cores. The compile of the block
 solver's kernels from an empty cache is measured in a subprocess (``cold_compile``), since in this
-process they are usually loaded from numba's on-disk cache.
+process they are usually loaded from numba's on-disk cache. Beyond the price per sample, the same run adds the
+sections of ``study.experiments.bench_growth`` (``PARTS``): forward dynamics and the closed loop per simulated
+second, memory per sample against the sample limit, and the growth with samples and cases.
 """
 
 from __future__ import annotations

@@ -38,13 +38,13 @@ from study.experiments.design import CYCLE_PATH
 
 #: Forward dynamics: rounds of each choice and the two stretches of the cycle differenced (s). Exudyn
 #: (~12 CPU s per simulated second at its default step) runs a stretch a third as long, as many rounds: the
-#: whole forward part costs ~4 CPU s.
+#: whole forward part costs ~3 CPU s.
 FORWARD_ROUNDS = 3
 FORWARD_SECONDS = (0.025, 0.075)
 FORWARD_SHORT = {"exudyn": (0.01, 0.03)}
 #: Closed loop: rounds and stretches of the cycle (s), each a whole number of 1 ms controller periods. The
-#: simplified controller model (one LU of its 63 x 66 Jacobian per tick) is the dear one, ~15 CPU s per
-#: simulated second; the whole control part costs ~8 CPU s.
+#: simplified controller model (one LU of its dependent Jacobian per state) is the dear one, 4-15 CPU s per
+#: simulated second (a quiet and a loaded run of this machine); the whole control part costs ~5-8 CPU s.
 CONTROL_ROUNDS = 3
 CONTROL_SECONDS = (0.025, 0.075)
 #: Memory: the first 0.2 s of the paper's line sampled every 1 ms and 0.25 ms (201 and 801 samples); the dear
