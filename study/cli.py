@@ -464,20 +464,27 @@ def cmd_bench(args) -> int:
                          if "ratio_to_bare_solve_66" in entry else "")
                 print(f"  {name:28s} {entry['us_per_sample']:10.2f} us/sample{extra}")
         for part, key in (("forward", "choices"), ("control", "cases")):
-            for name, entry in out.get(part, {}).get(key, {}).items():
-                if "cpu_s_per_simulated_s" in entry:
-                    print(f"  {part} {name:40s} {entry['cpu_s_per_simulated_s']:8.3f} CPU s per simulated s")
-        for name, entry in out.get("memory", {}).get("pipelines", {}).items():
-            print(f"  memory {name:26s} {entry['bytes_per_sample']:10.0f} bytes/sample")
-        if "verdict" in out.get("memory", {}):
-            print(f"  memory: {out['memory']['verdict']}")
+            entries = {k: v for k, v in out.get(part, {}).get(key, {}).items() if "cpu_s_per_simulated_s" in v}
+            if entries:
+                print(f"{part}:")
+            for name, entry in entries.items():
+                print(f"  {name:48s} {entry['cpu_s_per_simulated_s']:8.3f} CPU s per simulated s")
+        memory = out.get("memory", {})
+        if memory.get("pipelines"):
+            print("memory:")
+        for name, entry in memory.get("pipelines", {}).items():
+            print(f"  {name:28s} {entry['bytes_per_sample']:10.0f} bytes/sample")
+        if "verdict" in memory:
+            print(f"  {memory['verdict']}")
         growth = out.get("growth", {})
+        if growth.get("samples"):
+            print("growth:")
         for name, entry in growth.get("samples", {}).get("pipelines", {}).items():
             if entry["slope"] is not None:
-                print(f"  growth {name:26s} exponent {entry['slope']:.2f} over {entry['samples']} samples"
+                print(f"  {name:28s} exponent {entry['slope']:.2f} over {entry['samples']} samples"
                       + (" (superlinear)" if entry["superlinear"] else ""))
         if growth.get("cases", {}).get("slope") is not None:
-            print(f"  growth sweep exponent {growth['cases']['slope']:.2f} over {growth['cases']['cases']} cases"
+            print(f"  {'sweep':28s} exponent {growth['cases']['slope']:.2f} over {growth['cases']['cases']} cases"
                   + (" (superlinear)" if growth["cases"]["superlinear"] else ""))
     return 0
 
