@@ -216,7 +216,10 @@ def memory(robot: Robot, names: list[str], max_samples: int = MAX_SAMPLES, budge
            "intercept. The peak, not the result's arrays (result_bytes_per_sample, given beside): the limit "
            "must hold for the temporaries too. tracemalloc sees every allocation of Python and numpy (numpy "
            "reports its buffers to it), not the engines' own C/C++ heaps (MuJoCo's mjData, Exudyn's system "
-           "and its sensors' stored samples, about as large as the numpy copy the pipeline reads them into)",
+           "and its sensors' stored samples, about as large as the numpy copy the pipeline reads them into). Both "
+           "lengths lie below the blocks a pipeline works in (the simplified model's 2048 samples), whose "
+           "temporaries then grow with the samples: there the slope bounds the per-sample bytes of long paths "
+           "from above (a conservative check of the limit)",
            "paths": f"the paper's line ({MEMORY_SECONDS} s) at dt {', '.join(f'{d:g}' for d in MEMORY_DTS)} s; "
                     + ", ".join(f"{k} its first {v[0]} s at dt {', '.join(f'{d:g}' for d in v[1])} s"
                                 for k, v in MEMORY_SHORT.items()),
@@ -246,7 +249,8 @@ def _timed_run(name: str, robot: Robot, trajectory):
     return result.solve_seconds, result.setup_seconds, time.process_time() - start
 
 
-def sample_growth(robot: Robot, names: list[str]) -> dict:
+def sample_growth(robot: Robot, names: list[str], seconds: float = GROWTH_SECONDS, dts=GROWTH_DTS,
+                  rounds: int = GROWTH_ROUNDS) -> dict:
     """Per inverse pipeline of ``names`` (default variant): the CPU time of one run (``call_cpu_s``: set-up,
     reachability check and the per-sample loop) on the first ``GROWTH_SECONDS`` of the paper's line at each
     affordable interval of ``GROWTH_DTS``, median over ``GROWTH_ROUNDS``, and the fitted exponent ``slope``
@@ -256,7 +260,8 @@ def sample_growth(robot: Robot, names: list[str]) -> dict:
 
     The first round runs the intervals coarse to fine and decides which are affordable (``GROWTH_RUN_BUDGET_S``
     on its prediction); the other rounds run every chosen size once each, in turn, so that a slow phase of the
-    machine falls on all sizes alike. ``solve_s`` beside: the pipeline's own wall time of its loop."""
+    machine falls on all sizes alike. ``solve_s`` beside: the pipeline's own wall time of its loop.
+    ``seconds``, ``dts``, ``rounds``: the line's length, the intervals and the rounds (s, s, count)."""
     from study.pipelines import run_pipeline
 
     entries = {}
@@ -264,18 +269,18 @@ def sample_growth(robot: Robot, names: list[str]) -> dict:
     for name in names:
         run_pipeline(name, robot, PathSpec(duration=0.01).trajectory(robot))  # untimed: caches, compiles
         chosen, runs, skipped = [], [], []
-        for dt in GROWTH_DTS:
-            trajectory = PathSpec(duration=GROWTH_SECONDS, dt=dt).trajectory(robot)
+        for dt in dts:
+            trajectory = PathSpec(duration=seconds, dt=dt).trajectory(robot)
             if len(runs) >= 2:  # 1e-3 and 1e-4 s always (an exponent needs two sizes); finer where affordable
-                predicted = runs[-1][2] / chosen[-1].n * trajectory.n * GROWTH_ROUNDS
+                predicted = runs[-1][2] / chosen[-1].n * trajectory.n * rounds
                 if predicted > GROWTH_RUN_BUDGET_S:
                     skipped.append({"dt_s": dt, "samples": trajectory.n, "predicted_cpu_s": predicted})
                     continue
             chosen.append(trajectory)
             runs.append(_timed_run(name, robot, trajectory))
-        rounds = [[_timed_run(name, robot, fixed_path), *runs]]
-        rounds += [[_timed_run(name, robot, t) for t in (fixed_path, *chosen)] for _ in range(GROWTH_ROUNDS - 1)]
-        solve, setup, cpu = ([statistics.median(r[k][j] for r in rounds) for k in range(1 + len(chosen))]
+        timings = [[_timed_run(name, robot, fixed_path), *runs]]
+        timings += [[_timed_run(name, robot, t) for t in (fixed_path, *chosen)] for _ in range(rounds - 1)]
+        solve, setup, cpu = ([statistics.median(r[k][j] for r in timings) for k in range(1 + len(chosen))]
                              for j in range(3))
         samples = [t.n for t in chosen]
         growing = [c - cpu[0] for c in cpu[1:]]
@@ -292,10 +297,10 @@ def sample_growth(robot: Robot, names: list[str]) -> dict:
                          "solve_s": solve[1:], "setup_s": setup[1:], "slope": slope,
                          "superlinear": bool(slope is not None and slope > SUPERLINEAR), "skipped": skipped}
     return {"unit": "CPU s per path (solve_s, setup_s: wall, the pipeline's own)",
-            "path": f"the first {GROWTH_SECONDS} s of the paper's line; fixed_cpu_s on its first "
-                    f"{float(fixed_path.t[-1]):g} s ({fixed_path.n} samples)", "rounds": GROWTH_ROUNDS,
+            "path": f"the first {seconds:g} s of the paper's line; fixed_cpu_s on its first "
+                    f"{float(fixed_path.t[-1]):g} s ({fixed_path.n} samples)", "rounds": rounds,
             "superlinear_above": SUPERLINEAR,
-            "note": f"median of {GROWTH_ROUNDS} interleaved rounds per size; growing_cpu_s = call_cpu_s - fixed_cpu_s, "
+            "note": f"median of {rounds} interleaved rounds per size; growing_cpu_s = call_cpu_s - fixed_cpu_s, "
                     f"us_per_sample = growing_cpu_s / samples; slope: least-squares exponent of growing_cpu_s against "
                     f"samples (log-log) over the sizes marked fitted (growing_cpu_s at least fixed_cpu_s, else every positive one); an interval is skipped when its "
                     f"predicted CPU exceeds {GROWTH_RUN_BUDGET_S:g} s", "pipelines": entries}

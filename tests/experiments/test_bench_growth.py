@@ -2,7 +2,7 @@
 the closed loop per simulated second, memory per sample, growth with samples and cases. Timings are never
 asserted: the tests check that every figure is there, positive and finite, in consistent units (a slope
 recomputed from the stored times is the stored slope), and the memory against a known allocation. Each part
-runs here on shortened settings (monkeypatched constants): the bench's own take ~50 CPU s."""
+runs here on shortened settings (its parameters, or monkeypatched constants): the bench's own take ~50 CPU s."""
 
 import json
 import math
@@ -101,10 +101,7 @@ def test_memory_per_sample_against_a_known_allocation(robot, ballast):
 
 
 def test_growth_slopes_are_those_of_the_stored_times(robot, monkeypatch):
-    monkeypatch.setattr(bg, "GROWTH_SECONDS", 0.02)
-    monkeypatch.setattr(bg, "GROWTH_DTS", (1e-3, 5e-4, 2.5e-4))
-    monkeypatch.setattr(bg, "GROWTH_ROUNDS", 2)
-    samples = bg.sample_growth(robot, ["loop-closure"])
+    samples = bg.sample_growth(robot, ["loop-closure"], seconds=0.02, dts=(1e-3, 5e-4, 2.5e-4), rounds=2)
     entry = samples["pipelines"]["loop-closure"]
     assert entry["samples"] == [21, 41, 81] and entry["dt_s"] == pytest.approx([1e-3, 5e-4, 2.5e-4])
     assert all(_positive(x) for x in entry["call_cpu_s"]) and _positive(entry["fixed_cpu_s"])
@@ -120,6 +117,7 @@ def test_growth_slopes_are_those_of_the_stored_times(robot, monkeypatch):
     assert entry["us_per_sample"] == pytest.approx([1e6 * g / n for g, n in zip(entry["growing_cpu_s"],
                                                                                  entry["samples"])])
 
+    monkeypatch.setattr(bg, "CASE_ROUNDS", 1)
     cases = bg.case_growth(robot, counts=(2, 4, 6), pipelines=("loop-closure",))
     assert cases["cases"] == [2, 4, 6] and cases["failed"] == [0, 0, 0]
     assert all(_positive(x) for x in cases["cpu_s"] + cases["wall_s"])

@@ -65,8 +65,8 @@ def build_small_results(robot, results):
     write_csv(table, folder.table)
     short = PathSpec(duration=0.01).trajectory(robot)
     timing = bench(robot, short, ["loop-closure", "simplified"], repeats=1, cold_compile=False)
-    from study.experiments.bench_growth import sample_growth  # Figure 19: the growth of two cheap pipelines (~1 s)
-    timing["growth"] = {"samples": sample_growth(robot, ["loop-closure", "lumped-mass"])}
+    from study.experiments.bench_growth import sample_growth  # Figure 19: the growth of two cheap pipelines
+    timing["growth"] = {"samples": sample_growth(robot, ["loop-closure", "lumped-mass"], dts=(1e-3, 5e-4), rounds=1)}
     ResultsDir(results).bench.write_text(json.dumps(timing))
     # the design study (Figures 15 and 16) on one robot, one factor, one payload, three controller models
     from study.experiments.design_study import DesignOptions, write_design
