@@ -146,3 +146,23 @@ def test_cli_bench_memory_json(capsys, tmp_path):
     assert _positive(memory["pipelines"]["loop-closure"]["bytes_per_sample"])
     assert _positive(memory["bench_cpu_s"])
     assert "bytes/sample" in capsys.readouterr().out
+
+
+def test_the_reports_paragraph_quotes_the_bench_sections():
+    """The paragraph beside the bench table names the cheapest and dearest forward engine and controller of the
+    bench's own sections, and the memory verdict; the writer puts it under the figure's table."""
+    from study.report.figures.fig19_growth import _paragraph
+    from study.report.writer import _figure_sections
+
+    bench = {"forward": {"choices": {"a:mode=forward": {"cpu_s_per_simulated_s": 0.27},
+                                     "b:mode=forward": {"cpu_s_per_simulated_s": 14.0},
+                                     "c:mode=forward": {"status": "failed", "message": "x"}}},
+             "control": {"cases": {"plant=p model=m": {"cpu_s_per_simulated_s": 2.0}}},
+             "memory": {"verdict": "the sample limit 10 times ... within the budget of 4 GB"}}
+    text = "".join(_paragraph(bench))
+    assert "0.27 (`a:mode=forward`) to 14 (`b:mode=forward`)" in text and "`c:mode=forward`" not in text
+    assert "2 (`plant=p model=m`) to 2 (`plant=p model=m`)" in text and "within the budget of 4 GB" in text
+    assert _paragraph({}) == []
+    lines = _figure_sections({"fig19_growth": {"paths": ["out/fig19_growth.png"], "caption": "**Figure 19.** c",
+                                               "table": [{"a": 1}], "paragraph": [text, ""]}})
+    assert lines.index(text) > lines.index("**Figure 19.** c")
