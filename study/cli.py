@@ -176,6 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="figures and report/report.md from results/")
     report.add_argument("--results", default=None)
     report.add_argument("--out", default=None, help="default report/")
+    report.add_argument("--jobs", type=int, default=1, help="worker processes drawing the figures")
 
     html = sub.add_parser("html", help="report/index.html: the report as one self-contained page")
     html.add_argument("--report", default=None, help="report folder (default report/)")
@@ -638,8 +639,10 @@ def cmd_report(args) -> int:
     from study.paths import REPORT, RESULTS
     from study.report.writer import write_report
 
+    if args.jobs < 1:
+        raise StudyError(f"--jobs must be at least 1, got {args.jobs}")
     try:
-        path = write_report(args.results or RESULTS, args.out or REPORT)
+        path = write_report(args.results or RESULTS, args.out or REPORT, jobs=args.jobs)
     except FileNotFoundError as exc:
         raise StudyError(f"report input missing ({exc.filename}); run 'make report' for the whole chain") from None
     print(f"report -> {path}")

@@ -20,19 +20,38 @@ FIGURES = ("fig1_robot", "fig2_arm_rates", "fig3_platform_rates", "fig4_sparsity
            "fig17_forward_cycle", "fig18_forward_convergence")
 
 
-def make_all(results: Path, out: Path) -> dict:
+def _make_one(name: str, results: Path, out: Path) -> dict:
+    """One figure (``make_all``'s unit of work, run in this process or in a worker)."""
+    module = importlib.import_module(f"study.report.figures.{name}")
+    try:
+        data = module.make(Path(results), Path(out))
+    except FileNotFoundError as exc:
+        return {"missing": str(exc)}
+    return {**data, "caption": module.caption(data), "table": module.table(data)}
+
+
+def make_all(results: Path, out: Path, jobs: int = 1) -> dict:
     """Every figure whose inputs exist, with its caption; a figure whose inputs are missing is reported
-    (``{"missing": why}``), not faked."""
-    made = {}
-    for name in FIGURES:
-        module = importlib.import_module(f"study.report.figures.{name}")
-        try:
-            data = module.make(Path(results), Path(out))
-        except FileNotFoundError as exc:
-            made[name] = {"missing": str(exc)}
-            continue
-        made[name] = {**data, "caption": module.caption(data), "table": module.table(data)}
-    return made
+    (``{"missing": why}``), not faked.
+
+    ``jobs`` > 1 draws the figures in that many worker processes (each figure is independent: it reads
+    ``results/`` and writes its own files; drawing is most of the report's time). The workers are forked
+    where the platform can (they inherit the loaded modules and matplotlib's settings), spawned otherwise;
+    the result, and every file written, is the same as with ``jobs`` = 1, in the order of ``FIGURES``.
+    """
+    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
+        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
+    if jobs == 1:
+        return {name: _make_one(name, results, out) for name in FIGURES}
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from study.blas import single_threaded_workers
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    with single_threaded_workers(), ProcessPoolExecutor(max_workers=min(jobs, len(FIGURES)),
+                                                       mp_context=multiprocessing.get_context(method)) as pool:
+        futures = {name: pool.submit(_make_one, name, Path(results), Path(out)) for name in FIGURES}
+        return {name: future.result() for name, future in futures.items()}
 
 
 def _cell(value) -> str:
