@@ -163,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     paper = sub.add_parser("paper", help="the paper's path through every study choice, with figure data")
     paper.add_argument("--out", default=None, help="default results/paper")
     paper.add_argument("--robot", default=None)
+    paper.add_argument("--jobs", type=int, default=1, help="worker processes running the choices")
 
     conv = sub.add_parser("convergence", help="error against dt on the paper's path")
     conv.add_argument("--out", default=None, help="default results/convergence")
@@ -227,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="payloads as fractions of the rated payload")
     design.add_argument("--tracking-model", action="append", default=None, metavar="NAME[:KEY=VALUE]",
                         help="controller model(s) of the tracking table (default: every one of the study)")
+    design.add_argument("--jobs", type=int, default=1, help="worker processes (the tables do not depend on it)")
     return parser
 
 
@@ -248,8 +250,10 @@ def cmd_design(args) -> int:
         given["payload_fractions"] = _floats("--payload-fractions", args.payload_fractions)
     if args.tracking_model:
         given["tracking_models"] = tuple(args.tracking_model)
+    if args.jobs < 1:
+        raise StudyError(f"--jobs must be at least 1, got {args.jobs}")
     folder = DesignDir(args.out) if args.out else ResultsDir().design
-    result = write_design(folder.root, DesignOptions(**given))
+    result = write_design(folder.root, DesignOptions(**given), jobs=args.jobs)
     cpu = result.cpu_seconds
     print(f"design: sizing {len(result.sizing)} rows, mass sweep {len(result.sensitivity)}, tracking "
           f"{len(result.tracking)} -> {folder.root} ({sum(cpu.values()):.1f} s CPU: "
@@ -477,18 +481,22 @@ def cmd_robots(args) -> int:
 
 
 def cmd_maps(args) -> int:
-    from study.experiments.maps import compute_maps
+    from study.experiments.maps import compute_maps, worker_pool
     from study.paths import RESULTS
     from study.delta.library import load, robot_names
 
     if args.jobs < 1:
         raise StudyError(f"--jobs must be at least 1, got {args.jobs}")
-    for name in args.robot or ["d3s800"]:
+    names = args.robot or ["d3s800"]
+    for name in names:
         if name not in robot_names():
             raise StudyError(f"--robot {name!r} is not a robot of models/; known: {', '.join(robot_names())}")
-        run = compute_maps(load(name), name, args.out or RESULTS, deviation=not args.no_deviation, jobs=args.jobs)
-        print(f"maps of {name} -> {run.folder.root} (working height {run.working_height:.4f} m; "
-              + ", ".join(f"{k} {v:.1f} s" for k, v in run.seconds.items()) + ")")
+    with worker_pool(args.jobs) as pool:  # one pool for every robot: its workers start once
+        for name in names:
+            run = compute_maps(load(name), name, args.out or RESULTS, deviation=not args.no_deviation,
+                               jobs=args.jobs, pool=pool)
+            print(f"maps of {name} -> {run.folder.root} (working height {run.working_height:.4f} m; "
+                  + ", ".join(f"{k} {v:.1f} s" for k, v in run.seconds.items()) + ")")
     return 0
 
 
@@ -583,7 +591,9 @@ def cmd_paper(args) -> int:
     from study.delta.library import load as load_robot
     from study.paths import ResultsDir
 
-    out = write_paper_data(load_robot(args.robot), args.out or ResultsDir().paper.root)
+    if args.jobs < 1:
+        raise StudyError(f"--jobs must be at least 1, got {args.jobs}")
+    out = write_paper_data(load_robot(args.robot), args.out or ResultsDir().paper.root, jobs=args.jobs)
     print(f"paper path: every study choice -> {out}")
     return 0
 

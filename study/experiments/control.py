@@ -365,21 +365,53 @@ def path_torques(name: str, variant: dict, robot: Robot, trajectory: Trajectory)
 # Plants
 # ---------------------------------------------------------------------------------------------------------
 class _ReferencePlant:
-    """The reference forward dynamics (``study.delta.forward.forward``), one call per hold: RK4 at
-    ``plant_step`` with its step-halving estimate. State: theta, omega."""
+    """The reference forward dynamics (``study.delta.forward``), one integration per hold: RK4 at
+    ``plant_step`` with its step-halving estimate. State: theta, omega.
+
+    Each hold is the integration ``forward.forward`` runs (its ``_rk4`` on the same nodes, steps and
+    torques, fine and coarse: the same states to the last bit), without what ``forward`` adds that the loop
+    does not read (output accelerations, energy and work, the coarse run's accelerations), with the model
+    reduced once per plant, not once per hold, and with the platform position and the workspace checks
+    of the output states from the compiled per-state kernel (``forward._state_kernel``, the one the RK4
+    stages use) instead of the vectorised ``_terms``: P then differs from ``forward``'s by roundoff only
+    (the same formula in another order; the loop reads theta and omega, P only for |P - P_d|). About a
+    third of the cost per hold (500 holds per cycle).
+    """
 
     def __init__(self, robot: Robot, options: ControlOptions, theta0, omega0, P0, V0):
         self.robot = robot
         self.opts = fwd.ForwardOptions(step=options.plant_step)
+        self.dynamics = fwd._Dynamics(robot, True)  # require_inertia inside: the check forward makes
+        self.kernel_model = fwd._kernel_parameters(self.dynamics.model)
         self.theta, self.omega = np.array(theta0, dtype=float), np.array(omega0, dtype=float)
         self.worst_gap = 0.0  # minimal coordinates: the loops close exactly
 
+    def _positions(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """P (m, 3) of the states y (m, 7) at times t; UnreachableError where one leaves the workspace."""
+        M, h, P = np.empty((3, 3)), np.empty(3), np.empty((len(y), 3))
+        for j in range(len(y)):
+            status = fwd._state_kernel(*self.kernel_model, np.ascontiguousarray(y[j, :3]),
+                                       np.ascontiguousarray(y[j, 3:6]), M, h, P[j])
+            if status != 0:
+                raise UnreachableError(f"forward dynamics stopped at t = {t[j]:.6f} s: {fwd._WHY[status]}")
+        return P
+
     def advance(self, tau: np.ndarray, t_eval: np.ndarray):
         """theta, omega, P at t_eval (m, 3) under the constant tau, and the hold's error estimate (rad)."""
-        run = fwd.forward(self.robot, lambda t: np.broadcast_to(tau, (len(t), 3)), (t_eval[0], t_eval[-1]),
-                          self.theta, self.omega, self.opts, t_eval=t_eval)
-        self.theta, self.omega = run.theta[-1].copy(), run.omega[-1].copy()
-        return run.theta, run.omega, run.P, float(np.max(run.error_theta[-1]))
+        nodes = np.array(t_eval, dtype=float)
+        if not (np.isfinite(nodes).all() and np.all(np.diff(nodes) > 0)):
+            raise ParameterError(f"forward: output times must increase from {nodes[0]} to {nodes[-1]} s")
+        held = lambda t: np.broadcast_to(tau, (len(t), 3))  # noqa: E731
+        y0 = np.concatenate([self.theta, self.omega, [0.0]])
+        steps = fwd._steps_per_piece(nodes, self.opts.step, even=True)
+        y = fwd._rk4(self.dynamics, nodes, steps, y0, held)
+        coarse = fwd._rk4(self.dynamics, nodes, steps // 2, y0, held)
+        P = self._positions(nodes, y)
+        self._positions(nodes, coarse)  # the coarse run's states: the same check forward makes
+        theta, omega = y[:, :3], y[:, 3:6]
+        self.theta, self.omega = theta[-1].copy(), omega[-1].copy()
+        error = np.abs(y[-1, :3] - coarse[-1, :3]) / 15.0  # step halving, as forward's error_theta
+        return theta, omega, P, float(np.max(error))
 
 
 class _PinocchioPlant:

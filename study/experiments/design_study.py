@@ -213,30 +213,39 @@ def pick_place_indices(trajectory) -> list[int]:
     return [0]
 
 
+def _tracking_cases(options: DesignOptions):
+    """(plant, model, masses, model error or None) of the tracking table, in its row order."""
+    off = {key: float(options.mass_error) for key in control.MASS_KEYS}
+    for plant in options.plants:
+        for model in options.tracking_models:
+            for masses, error in ((MASSES_RIGHT, None), (MASSES_OFF, off)):
+                if masses in options.plant_masses.get(plant, (MASSES_RIGHT, MASSES_OFF)):
+                    yield plant, model, masses, error
+
+
+def _tracking_row(options: DesignOptions, plant: str, masses: str, error, record: dict, picks) -> dict:
+    """One row of the tracking table from a run's ``sizing.loop_record``."""
+    s = record["summary"]
+    ends = np.asarray(s["segment_end_errors"])
+    return {"robot": options.tracking_robot, "plant": plant, "model": record["model"], "masses": masses,
+            "mass_error": 0.0 if error is None else float(options.mass_error),
+            "max_position_error": s["max_position_error"], "rms_position_error": s["rms_position_error"],
+            "pick_place_error": float(np.max(ends[picks])),
+            **{f"end_error_{k + 1}": float(v) for k, v in enumerate(ends)},
+            "max_angle_error": float(np.max(s["max_angle_error"])), "peak_tau": float(np.max(s["peak_tau"])),
+            "status": record["status"], "message": record["message"]}
+
+
 def tracking_table(options: DesignOptions) -> pd.DataFrame:
     """Every (plant, controller model, mass case) of ``options`` on the tracking robot: one row each."""
     from study.delta.library import load
     robot = load(options.tracking_robot)
     trajectory = options.path.trajectory(robot)
     picks = pick_place_indices(trajectory)
-    off = {key: float(options.mass_error) for key in control.MASS_KEYS}
     rows = []
-    for plant in options.plants:
-        for model in options.tracking_models:
-            for masses, error in ((MASSES_RIGHT, None), (MASSES_OFF, off)):
-                if masses not in options.plant_masses.get(plant, (MASSES_RIGHT, MASSES_OFF)):
-                    continue
-                result = control.simulate(robot, trajectory, model, options.law, options.loop, error, 0.0, plant)
-                s = result.summary()
-                ends = np.asarray(s["segment_end_errors"])
-                row = {"robot": options.tracking_robot, "plant": plant, "model": result.model, "masses": masses,
-                       "mass_error": 0.0 if error is None else float(options.mass_error),
-                       "max_position_error": s["max_position_error"], "rms_position_error": s["rms_position_error"],
-                       "pick_place_error": float(np.max(ends[picks])),
-                       **{f"end_error_{k + 1}": float(v) for k, v in enumerate(ends)},
-                       "max_angle_error": float(np.max(s["max_angle_error"])), "peak_tau": float(np.max(s["peak_tau"])),
-                       "status": result.status, "message": result.message}
-                rows.append(row)
+    for plant, model, masses, error in _tracking_cases(options):
+        result = control.simulate(robot, trajectory, model, options.law, options.loop, error, 0.0, plant)
+        rows.append(_tracking_row(options, plant, masses, error, sizing.loop_record(result), picks))
     return pd.DataFrame(rows)
 
 
@@ -251,18 +260,119 @@ class DesignResult:
     options: DesignOptions
 
 
-def run_design(options: DesignOptions | None = None) -> DesignResult:
+def _loop_key(robot_key: tuple, model: str, law: str, loop, error, plant: str) -> tuple:
+    """What makes two closed-loop runs the same run: the robot (name, varied mass, value), the model
+    (canonical label), the law, the loop's settings, the controller's model error and the plant."""
+    return (robot_key, control.model_label(*control.parse_model(model)), law, loop,
+            None if error is None else tuple(sorted(error.items())), plant)
+
+
+def _variant_unit(name, varied, value, robot, path, tracking):
+    """A task of ``run_design``: one robot of the mass sweep (``sizing.variant_rows``), with its CPU."""
+    started = time.process_time()
+    frame, loops = sizing.variant_rows(name, varied, value, robot, path, tracking)
+    return frame, loops, time.process_time() - started
+
+
+def _loop_unit(robot, path, model, law, loop, error, plant):
+    """A task of ``run_design``: one closed-loop run of the tracking table (``sizing.loop_record``), with
+    its CPU."""
+    started = time.process_time()
+    result = control.simulate(robot, path.trajectory(robot), model, law, loop, error, 0.0, plant)
+    return sizing.loop_record(result), time.process_time() - started
+
+
+def _call(task):
+    function, args = task
+    return function(*args)
+
+
+def _run_tasks(tasks: list, jobs: int) -> list:
+    """``(function, args)`` tasks, results in the tasks' order: here, or in ``jobs`` worker processes (forked
+    where the platform can, one BLAS thread each). Each task is independent and deterministic: the results
+    do not depend on ``jobs``."""
+    if jobs == 1 or len(tasks) < 2:
+        return [_call(task) for task in tasks]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from study.blas import single_threaded_workers
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    with single_threaded_workers(), ProcessPoolExecutor(max_workers=min(jobs, len(tasks)),
+                                                       mp_context=multiprocessing.get_context(method)) as pool:
+        return list(pool.map(_call, tasks))
+
+
+def run_design(options: DesignOptions | None = None, jobs: int = 1) -> DesignResult:
+    """The three tables of ``options``, each run once.
+
+    The work is planned before anything runs, so that nothing is computed twice: the sizing table is the
+    nominal robots' rows of the mass sweep (the same ``demands`` call, its rows of ``sizing_models`` in
+    their order), and a closed loop the sweep already runs (the nominal tracking robot's computed-torque
+    runs at the default loop settings) is not run again for the tracking table. The independent tasks
+    (one per robot of the sweep, one per closed loop) run in ``jobs`` worker processes; the tables are the
+    same for any ``jobs`` (``sizing_table``, ``sensitivity_table`` and ``tracking_table`` compute each one
+    alone). ``cpu_seconds``: per table, the CPU its tasks took (in whichever process ran them; a shared
+    run counted once, in the mass sweep; the nominal demands counted in the sizing table).
+    """
+    from study.delta.library import load
     options = options or DesignOptions()
-    cpu, tables = {}, {}
-    for name, function in (("sizing", sizing_table), ("sensitivity", sensitivity_table), ("tracking", tracking_table)):
-        started = time.process_time()
-        tables[name] = function(options)
-        cpu[name] = time.process_time() - started
-    return DesignResult(**tables, cpu_seconds=cpu, options=options)
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ParameterError(f"jobs must be a positive integer, got {jobs!r}")
+    variants, tasks = [], []
+    for name in options.robots:
+        sweep = sizing.SensitivityOptions(robots=(name,), factors=options.factors,
+                                          payload_fractions=options.payload_fractions, path=options.path,
+                                          tracking=tuple(options.sensitivity_tracking.get(name, ())))
+        for varied, value, robot in sizing.mass_variants(load(name), name, sweep):
+            variants.append((name, varied, value, sweep.tracking))
+            tasks.append((_variant_unit, (name, varied, value, robot, options.path, sweep.tracking)))
+    shared = {_loop_key((name, varied, value), model, "computed-torque", control.ControlOptions(), None, "reference")
+              for name, varied, value, tracked in variants for model in tracked}
+    robot = load(options.tracking_robot)
+    nominal = (options.tracking_robot, "nominal", 1.0)
+    cases, loops = list(_tracking_cases(options)), []
+    for plant, model, masses, error in cases:
+        key = _loop_key(nominal, model, options.law, options.loop, error, plant)
+        loops.append(key)
+        if key not in shared:
+            shared.add(key)
+            tasks.append((_loop_unit, (robot, options.path, model, options.law, options.loop, error, plant)))
+    results = _run_tasks(tasks, jobs)
+
+    cpu = {"sizing": 0.0, "sensitivity": 0.0, "tracking": 0.0}
+    records, frames, sizing_frames = {}, [], []
+    for (name, varied, value, tracked), (frame, runs, seconds) in zip(variants, results):
+        for model, record in runs.items():
+            records[_loop_key((name, varied, value), model, "computed-torque", control.ControlOptions(), None,
+                              "reference")] = record
+        if varied == "nominal":
+            cpu["sizing"] += seconds  # the sizing table's demands; its tracking columns are the sweep's
+            by_model = frame.drop(columns=["varied", "value", "max_tracking_error", "segment_end_tracking_error"])
+            sizing_frames.append(pd.concat([by_model[by_model["model"] == label] for label in options.sizing_models],
+                                           ignore_index=True))
+        else:
+            cpu["sensitivity"] += seconds
+        frames.append(frame[frame["model"].isin(options.sizing_models)])
+    for task, result in zip(tasks[len(variants):], results[len(variants):]):
+        _, (robot_, path_, model, law, loop, error, plant) = task
+        records[_loop_key(nominal, model, law, loop, error, plant)] = result[0]
+        cpu["tracking"] += result[1]
+
+    sensitivity = pd.concat(frames, ignore_index=True)
+    masses = sensitivity["varied"].isin(control.MASS_KEYS)
+    sensitivity.insert(3, "factor", np.where(masses, sensitivity["value"], 1.0))
+    sensitivity.insert(4, "payload", np.where(sensitivity["varied"] == "payload", sensitivity["value"], 0.0))
+    picks = pick_place_indices(options.path.trajectory(robot))
+    tracking = pd.DataFrame([_tracking_row(options, plant, masses, error, records[key], picks)
+                             for (plant, model, masses, error), key in zip(cases, loops)])
+    return DesignResult(sizing=pd.concat(sizing_frames, ignore_index=True), sensitivity=sensitivity,
+                        tracking=tracking, cpu_seconds=cpu, options=options)
 
 
-def write_design(folder: str | Path, options: DesignOptions | None = None) -> DesignResult:
-    """Run the study and write its three tables and manifest into ``folder`` (``DesignDir``), together."""
+def write_design(folder: str | Path, options: DesignOptions | None = None, jobs: int = 1) -> DesignResult:
+    """Run the study (``run_design``, ``jobs`` worker processes) and write its three tables and manifest
+    into ``folder`` (``DesignDir``), together."""
     from study.delta.library import load
     from study.io import atomic_paths, check_output, dump_csv, dump_json, sha256_file
     from study.pipelines import study_packages
@@ -272,7 +382,7 @@ def write_design(folder: str | Path, options: DesignOptions | None = None) -> De
     targets = (out.sizing, out.sensitivity, out.tracking, out.manifest)
     for target in targets:
         check_output(target)  # before any work: a folder that cannot be written is refused at once
-    result = run_design(options)
+    result = run_design(options, jobs)
     options = result.options
     with atomic_paths(*targets) as (sizing_tmp, sensitivity_tmp, tracking_tmp, manifest_tmp):
         files = {}

@@ -44,6 +44,7 @@ import math
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -243,12 +244,25 @@ def _deviation_chunk(robot: Robot, points: np.ndarray, options: MapOptions) -> l
 #: Points per task of the deviation workers: small enough to balance two workers, large enough that the
 #: pickling of a task (a Robot and a few points) is negligible against its ~0.3 s of solving.
 DEVIATION_CHUNK = 8
+@contextmanager
+def worker_pool(jobs: int):
+    """``jobs`` worker processes for the deviation maps, one BLAS thread each (``study.blas``), forked where
+    the platform can (they inherit the loaded modules: no import per worker), spawned otherwise. One pool
+    serves every robot of a ``delta-study maps`` run (its workers start once)."""
+    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
+        raise StudyError(f"jobs must be a positive integer, got {jobs!r}")
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    with single_threaded_workers(), ProcessPoolExecutor(max_workers=jobs,
+                                                       mp_context=multiprocessing.get_context(method)) as pool:
+        yield pool
+
+
 def deviation_map(robot: Robot, name: str, options: MapOptions = MapOptions(), z_w: float | None = None,
-                  jobs: int = 1) -> pd.DataFrame:
+                  jobs: int = 1, pool=None) -> pd.DataFrame:
     """``deviation.csv``: both slices on the coarse grid, one row per grid point (module docstring).
 
-    The runs go to ``jobs`` spawned worker processes with one BLAS thread each (``study.blas``);
-    the table does not depend on ``jobs``.
+    The runs go to ``pool`` (a ``worker_pool``), or to a pool of ``jobs`` workers made for this map; the
+    table does not depend on either.
     """
     if not isinstance(jobs, int) or jobs < 1:
         raise StudyError(f"jobs must be a positive integer, got {jobs!r}")
@@ -261,10 +275,9 @@ def deviation_map(robot: Robot, name: str, options: MapOptions = MapOptions(), z
     inside = np.flatnonzero(frame.reachable.to_numpy())
     points = frame[["x", "y", "z"]].to_numpy()[inside]
     chunks = [points[k:k + DEVIATION_CHUNK] for k in range(0, len(points), DEVIATION_CHUNK)]
-    with single_threaded_workers(), ProcessPoolExecutor(max_workers=jobs,
-                                                       mp_context=multiprocessing.get_context("spawn")) as pool:
-        rows = [row for chunk in pool.map(_deviation_chunk, [robot] * len(chunks), chunks,
-                                          [options] * len(chunks)) for row in chunk]
+    with (nullcontext(pool) if pool is not None else worker_pool(jobs)) as workers:
+        rows = [row for chunk in workers.map(_deviation_chunk, [robot] * len(chunks), chunks,
+                                             [options] * len(chunks)) for row in chunk]
     table = pd.DataFrame({"status": "unreachable", "rel_omega_error": np.nan, "abs_theta_error": np.nan,
                           "message": ""}, index=frame.index)
     for k, row in zip(inside, rows):
@@ -283,9 +296,10 @@ class MapsRun:
 
 
 def compute_maps(robot: Robot, name: str, results: Path, options: MapOptions = MapOptions(),
-                 deviation: bool = True, jobs: int = 1) -> MapsRun:
+                 deviation: bool = True, jobs: int = 1, pool=None) -> MapsRun:
     """Compute and write a robot's maps (``workspace.csv``, ``deviation.csv`` unless ``deviation`` is False,
-    ``manifest.json``) under ``results/maps/<name>/``, all files together or none."""
+    ``manifest.json``) under ``results/maps/<name>/``, all files together or none. ``pool``: a
+    ``worker_pool`` of ``jobs`` workers to run the deviation map in (default: one made for it)."""
     folder = maps_dir(results, name)
     seconds = {}
     start = time.perf_counter()
@@ -295,7 +309,7 @@ def compute_maps(robot: Robot, name: str, results: Path, options: MapOptions = M
     tables = {folder.workspace: workspace}
     if deviation:
         start = time.perf_counter()
-        tables[folder.deviation] = deviation_map(robot, name, options, z_w, jobs)
+        tables[folder.deviation] = deviation_map(robot, name, options, z_w, jobs, pool)
         seconds["deviation"] = time.perf_counter() - start
     manifest = {"robot_name": name, "robot": robot.to_dict(), "working_height": z_w,
                 "slices": {"horizontal": f"z = {z_w:.6g} m", "vertical": "plane of e_z and chain 1's e_r, u = s"},

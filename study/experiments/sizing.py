@@ -222,34 +222,50 @@ def mass_variants(robot: Robot, name: str, options: SensitivityOptions) -> list[
     return out
 
 
+def loop_record(result) -> dict:
+    """What the design study keeps of one closed-loop run (``control.ControlResult``): its model label,
+    status, message and ``summary()``; small and picklable (a worker process returns it)."""
+    return {"model": result.model, "status": result.status, "message": result.message, "summary": result.summary()}
+
+
+def variant_rows(name: str, varied: str, value: float, robot: Robot, path: PathSpec, tracking=(),
+                 models=MODELS) -> tuple[pd.DataFrame, dict[str, dict]]:
+    """One robot of the mass sweep (``mass_variants``): the rows of ``mass_sensitivity`` and the
+    closed-loop record (``loop_record``) of each tracked model (computed-torque, ``ControlOptions()``,
+    the reference plant, no model error, no payload). StudyError when a tracked run is not ``ok``."""
+    from study.experiments.control import simulate
+    trajectory = path.trajectory(robot)
+    frame = demands(robot, trajectory, models)
+    frame["max_tracking_error"] = np.nan
+    frame["segment_end_tracking_error"] = np.nan
+    loops = {}
+    for model in tracking:
+        result = simulate(robot, trajectory, model, "computed-torque")
+        if result.status != "ok":
+            raise StudyError(f"mass sensitivity: {name} {varied}={value:g}, {model}: {result.status}: "
+                             f"{result.message}")
+        loops[model] = record = loop_record(result)
+        summary = record["summary"]
+        rows = frame["model"] == model
+        frame.loc[rows, "max_tracking_error"] = summary["max_position_error"]
+        frame.loc[rows, "segment_end_tracking_error"] = float(np.nanmax(summary["segment_end_errors"]))
+    frame.insert(0, "robot", name)
+    frame.insert(1, "varied", varied)
+    frame.insert(2, "value", value)
+    return frame, loops
+
+
 def mass_sensitivity(options: SensitivityOptions | None = None) -> pd.DataFrame:
     """Every model's signed peak and RMS torque errors per chain (``demands``) and the computed-torque
     tracking error of the models in ``options.tracking`` (max |P - P_d| and the largest error at a segment
     end, m; the same on the three chain rows of a model; NaN for a model not tracked), over the mass
-    sweep of each robot. One row per robot, variation, model and chain."""
+    sweep of each robot. One row per robot, variation, model and chain (``variant_rows``)."""
     from study.delta.library import load
-    from study.experiments.control import simulate
     options = options or SensitivityOptions()
     frames = []
     for name in options.robots:
         for varied, value, robot in mass_variants(load(name), name, options):
-            trajectory = options.path.trajectory(robot)
-            frame = demands(robot, trajectory)
-            frame["max_tracking_error"] = np.nan
-            frame["segment_end_tracking_error"] = np.nan
-            for model in options.tracking:
-                result = simulate(robot, trajectory, model, "computed-torque")
-                if result.status != "ok":
-                    raise StudyError(f"mass sensitivity: {name} {varied}={value:g}, {model}: {result.status}: "
-                                     f"{result.message}")
-                summary = result.summary()
-                rows = frame["model"] == model
-                frame.loc[rows, "max_tracking_error"] = summary["max_position_error"]
-                frame.loc[rows, "segment_end_tracking_error"] = float(np.nanmax(summary["segment_end_errors"]))
-            frame.insert(0, "robot", name)
-            frame.insert(1, "varied", varied)
-            frame.insert(2, "value", value)
-            frames.append(frame)
+            frames.append(variant_rows(name, varied, value, robot, options.path, options.tracking)[0])
     return pd.concat(frames, ignore_index=True)
 
 
