@@ -46,11 +46,15 @@ maps: setup
 # alone (its timings), and reads no cold-compile time here (that subprocess is ~50 s).
 BESIDE = b=$$!; trap 'kill $$b 2>/dev/null; exit 130' INT TERM;
 BOTH_DONE = f=$$?; test $$f -eq 0 || kill $$b 2>/dev/null; wait $$b && test $$f -eq 0
+# design and report take --jobs: their independent items (closed loops, figures) go to worker processes,
+# the tables and figures do not depend on it; beside a one-process step the two share the cores. The paper
+# step stays in one process: run in a worker, its rank-deficient choices' results moved by rounding (the
+# 3-1-3 angles' condition estimates, the azimuth FLARM's non-finite samples).
 report: sweep maps
 	$(CLI) paper & $(BESIDE) $(CLI) convergence; $(BOTH_DONE)
 	$(CLI) bench --no-cold-compile --out results/bench.json
-	$(CLI) design & $(BESIDE) $(CLI) forward; $(BOTH_DONE)
-	$(CLI) report
+	$(CLI) design --jobs $(JOBS) & $(BESIDE) $(CLI) forward; $(BOTH_DONE)
+	$(CLI) report --jobs $(JOBS)
 	$(CLI) html
 
 html: setup

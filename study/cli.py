@@ -163,7 +163,6 @@ def build_parser() -> argparse.ArgumentParser:
     paper = sub.add_parser("paper", help="the paper's path through every study choice, with figure data")
     paper.add_argument("--out", default=None, help="default results/paper")
     paper.add_argument("--robot", default=None)
-    paper.add_argument("--jobs", type=int, default=1, help="worker processes running the choices")
 
     conv = sub.add_parser("convergence", help="error against dt on the paper's path")
     conv.add_argument("--out", default=None, help="default results/convergence")
@@ -481,7 +480,8 @@ def cmd_robots(args) -> int:
 
 
 def cmd_maps(args) -> int:
-    from study.experiments.maps import compute_maps, worker_pool
+    from study.experiments.maps import compute_maps
+    from study.experiments.workers import worker_pool
     from study.paths import RESULTS
     from study.delta.library import load, robot_names
 
@@ -591,9 +591,7 @@ def cmd_paper(args) -> int:
     from study.delta.library import load as load_robot
     from study.paths import ResultsDir
 
-    if args.jobs < 1:
-        raise StudyError(f"--jobs must be at least 1, got {args.jobs}")
-    out = write_paper_data(load_robot(args.robot), args.out or ResultsDir().paper.root, jobs=args.jobs)
+    out = write_paper_data(load_robot(args.robot), args.out or ResultsDir().paper.root)
     print(f"paper path: every study choice -> {out}")
     return 0
 

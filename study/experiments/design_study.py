@@ -42,6 +42,7 @@ from study.experiments.design import (CYCLE_PATH, DESIGN_LAW, DESIGN_MASS_ERROR,
                                       DESIGN_PAYLOAD_FRACTIONS, DESIGN_PLANT_MASSES, DESIGN_PLANTS, DESIGN_ROBOTS,
                                       DESIGN_SENSITIVITY_TRACKING, DESIGN_SIZING_MODELS, DESIGN_TRACKING_MODELS,
                                       DESIGN_TRACKING_ROBOT, PICK_PLACE_SEGMENTS)
+from study.experiments.workers import run_ordered
 from study.paths import DesignDir
 
 #: The two mass cases of the tracking table: the controller's masses right, and off.
@@ -282,27 +283,6 @@ def _loop_unit(robot, path, model, law, loop, error, plant):
     return sizing.loop_record(result), time.process_time() - started
 
 
-def _call(task):
-    function, args = task
-    return function(*args)
-
-
-def _run_tasks(tasks: list, jobs: int) -> list:
-    """``(function, args)`` tasks, results in the tasks' order: here, or in ``jobs`` worker processes (forked
-    where the platform can, one BLAS thread each). Each task is independent and deterministic: the results
-    do not depend on ``jobs``."""
-    if jobs == 1 or len(tasks) < 2:
-        return [_call(task) for task in tasks]
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    from study.blas import single_threaded_workers
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    with single_threaded_workers(), ProcessPoolExecutor(max_workers=min(jobs, len(tasks)),
-                                                       mp_context=multiprocessing.get_context(method)) as pool:
-        return list(pool.map(_call, tasks))
-
-
 def run_design(options: DesignOptions | None = None, jobs: int = 1) -> DesignResult:
     """The three tables of ``options``, each run once.
 
@@ -338,7 +318,7 @@ def run_design(options: DesignOptions | None = None, jobs: int = 1) -> DesignRes
         if key not in shared:
             shared.add(key)
             tasks.append((_loop_unit, (robot, options.path, model, options.law, options.loop, error, plant)))
-    results = _run_tasks(tasks, jobs)
+    results = run_ordered(tasks, jobs)
 
     cpu = {"sizing": 0.0, "sensitivity": 0.0, "tracking": 0.0}
     records, frames, sizing_frames = {}, [], []

@@ -41,20 +41,18 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
-from contextlib import contextmanager, nullcontext
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from study.blas import single_threaded_workers
 from study.errors import StudyError, UnreachableError
 from study.experiments.compare import compare
 from study.experiments.design import DEVIATION_PIPELINE, DEVIATION_VARIANT
+from study.experiments.workers import worker_pool
 from study.io import atomic_paths
 from study.delta.kinematics import arm_rate_jacobian, inverse_kinematics
 from study.delta.robot import Robot
@@ -244,25 +242,12 @@ def _deviation_chunk(robot: Robot, points: np.ndarray, options: MapOptions) -> l
 #: Points per task of the deviation workers: small enough to balance two workers, large enough that the
 #: pickling of a task (a Robot and a few points) is negligible against its ~0.3 s of solving.
 DEVIATION_CHUNK = 8
-@contextmanager
-def worker_pool(jobs: int):
-    """``jobs`` worker processes for the deviation maps, one BLAS thread each (``study.blas``), forked where
-    the platform can (they inherit the loaded modules: no import per worker), spawned otherwise. One pool
-    serves every robot of a ``delta-study maps`` run (its workers start once)."""
-    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
-        raise StudyError(f"jobs must be a positive integer, got {jobs!r}")
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    with single_threaded_workers(), ProcessPoolExecutor(max_workers=jobs,
-                                                       mp_context=multiprocessing.get_context(method)) as pool:
-        yield pool
-
-
 def deviation_map(robot: Robot, name: str, options: MapOptions = MapOptions(), z_w: float | None = None,
                   jobs: int = 1, pool=None) -> pd.DataFrame:
     """``deviation.csv``: both slices on the coarse grid, one row per grid point (module docstring).
 
-    The runs go to ``pool`` (a ``worker_pool``), or to a pool of ``jobs`` workers made for this map; the
-    table does not depend on either.
+    The runs go to ``pool`` (a ``study.experiments.workers.worker_pool``), or to a pool of ``jobs`` workers
+    made for this map; the table does not depend on either.
     """
     if not isinstance(jobs, int) or jobs < 1:
         raise StudyError(f"jobs must be a positive integer, got {jobs!r}")

@@ -84,66 +84,40 @@ def jacobian_sparsity_frame(described: dict) -> pd.DataFrame:
     return pd.DataFrame({"row": nonzeros[:, 0], "col": nonzeros[:, 1], "n_rows": n_rows, "n_cols": n_cols})
 
 
-def _choice_rows(robot: Robot, trajectory: Trajectory, text: str, reference) -> tuple:
-    """One choice on one trajectory: (its samples with the reference beside them or None, its extra series
-    or None, its status row); a refused or failed choice has no samples, its status row says why."""
-    choice = PipelineChoice.parse(text)
-    comparison = compare(robot, trajectory, choice.name, dict(choice.overrides), reference=reference)
-    if comparison.failed:  # a refused choice is kept as a finding
-        return None, None, {"choice": str(choice), "pipeline": choice.name, "status": comparison.status,
-                            "message": comparison.message}
-    result = comparison.result
-    frame = comparison.samples()
-    for key, value in sorted(result.variant.items(), reverse=True):
-        frame.insert(2, variant_column(key), value)
-    frame.insert(0, "label", get_spec(result.pipeline).short_label(result.variant))
-    return frame, _extras_frame(result), {"choice": str(choice), "pipeline": choice.name,
-                                          "variant": result.variant_label, "status": result.status,
-                                          "message": result.message, "us_per_sample": result.us_per_sample}
-
-
-def path_samples(robot: Robot, trajectory: Trajectory, choices, pool=None) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+def path_samples(robot: Robot, trajectory: Trajectory, choices) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
     """Every choice on one trajectory: tidy samples with the reference beside them, the extra series, and
-    each choice's status (a refused or failed choice is kept as a finding). ``pool``: an executor whose
-    workers run the choices (each independent of the others: the tables are the same, in the order of
-    ``choices``)."""
+    each choice's status (a refused or failed choice is kept as a finding)."""
     reference = reference_run(robot, trajectory)
-    if pool is None:
-        rows = [_choice_rows(robot, trajectory, text, reference) for text in choices]
-    else:
-        n = len(choices)
-        rows = list(pool.map(_choice_rows, [robot] * n, [trajectory] * n, list(choices), [reference] * n))
-    samples = [frame for frame, _, _ in rows if frame is not None]
-    extras = [extra for _, extra, _ in rows if extra is not None]
-    status = [row for _, _, row in rows]
+    samples, extras, status = [], [], []
+    for text in choices:
+        choice = PipelineChoice.parse(text)
+        comparison = compare(robot, trajectory, choice.name, dict(choice.overrides), reference=reference)
+        if comparison.failed:  # a refused choice is kept as a finding
+            status.append({"choice": str(choice), "pipeline": choice.name, "status": comparison.status,
+                           "message": comparison.message})
+            continue
+        result = comparison.result
+        frame = comparison.samples()
+        for key, value in sorted(result.variant.items(), reverse=True):
+            frame.insert(2, variant_column(key), value)
+        frame.insert(0, "label", get_spec(result.pipeline).short_label(result.variant))
+        samples.append(frame)
+        extra = _extras_frame(result)
+        if extra is not None:
+            extras.append(extra)
+        status.append({"choice": str(choice), "pipeline": choice.name, "variant": result.variant_label,
+                       "status": result.status, "message": result.message,
+                       "us_per_sample": result.us_per_sample})
     extras_frame = (pd.concat(extras, ignore_index=True) if extras
                     else pd.DataFrame(columns=["label", "pipeline", "variant", "t"]))
     return pd.concat(samples, ignore_index=True), extras_frame, pd.DataFrame(status)
 
 
 def write_paper_data(robot: Robot, out_dir: str | Path, choices=PAPER_PATH_CHOICES,
-                     cycle_choices=CYCLE_CHOICES, jobs: int = 1) -> Path:
-    """Every file of the paper step (module docstring) into ``out_dir``; ``jobs`` worker processes run the
-    choices (forked where the platform can, one BLAS thread each): the tables do not depend on it (the
-    ``us_per_sample`` timings aside)."""
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
-    if jobs == 1:
-        return _write_paper_data(robot, out_dir, choices, cycle_choices, None)
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    from study.blas import single_threaded_workers
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    with single_threaded_workers(), ProcessPoolExecutor(max_workers=jobs,
-                                                       mp_context=multiprocessing.get_context(method)) as pool:
-        return _write_paper_data(robot, out_dir, choices, cycle_choices, pool)
-
-
-def _write_paper_data(robot: Robot, out_dir: str | Path, choices, cycle_choices, pool) -> Path:
+                     cycle_choices=CYCLE_CHOICES) -> Path:
     folder = PaperDir(Path(out_dir))
     trajectory = PathSpec().trajectory(robot)
-    samples, extras, status = path_samples(robot, trajectory, choices, pool)
+    samples, extras, status = path_samples(robot, trajectory, choices)
     described = {}
     for text in choices:
         choice = PipelineChoice.parse(text)
@@ -156,7 +130,7 @@ def _write_paper_data(robot: Robot, out_dir: str | Path, choices, cycle_choices,
     write_csv(status, folder.status)
     if cycle_choices:
         cycle = CYCLE_PATH.trajectory(robot)
-        cycle_samples, cycle_extras, cycle_status = path_samples(robot, cycle, cycle_choices, pool)
+        cycle_samples, cycle_extras, cycle_status = path_samples(robot, cycle, cycle_choices)
         write_csv(cycle_samples, folder.cycle_samples)
         write_csv(cycle_extras, folder.cycle_extras)
         write_csv(cycle_status, folder.cycle_status)

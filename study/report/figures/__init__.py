@@ -34,24 +34,16 @@ def make_all(results: Path, out: Path, jobs: int = 1) -> dict:
     """Every figure whose inputs exist, with its caption; a figure whose inputs are missing is reported
     (``{"missing": why}``), not faked.
 
-    ``jobs`` > 1 draws the figures in that many worker processes (each figure is independent: it reads
-    ``results/`` and writes its own files; drawing is most of the report's time). The workers are forked
-    where the platform can (they inherit the loaded modules and matplotlib's settings), spawned otherwise;
-    the result, and every file written, is the same as with ``jobs`` = 1, in the order of ``FIGURES``.
+    ``jobs`` > 1 draws the figures in that many worker processes (``study.experiments.workers``; each
+    figure is independent: it reads ``results/`` and writes its own files; drawing is most of the report's
+    time). The result, and every file written, is the same as with ``jobs`` = 1, in the order of
+    ``FIGURES``.
     """
-    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
-        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
-    if jobs == 1:
+    from study.experiments.workers import check_jobs, run_ordered
+    if check_jobs(jobs) == 1:
         return {name: _make_one(name, results, out) for name in FIGURES}
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    from study.blas import single_threaded_workers
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    with single_threaded_workers(), ProcessPoolExecutor(max_workers=min(jobs, len(FIGURES)),
-                                                       mp_context=multiprocessing.get_context(method)) as pool:
-        futures = {name: pool.submit(_make_one, name, Path(results), Path(out)) for name in FIGURES}
-        return {name: future.result() for name, future in futures.items()}
+    made = run_ordered([(_make_one, (name, Path(results), Path(out))) for name in FIGURES], jobs)
+    return dict(zip(FIGURES, made))
 
 
 def _cell(value) -> str:
