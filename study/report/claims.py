@@ -36,6 +36,7 @@ from study.pipelines import REFERENCE, get_spec
 from study.pipelines.result import variant_label
 from study.report.figures.common import chain_angles_deg
 from study.report.figures.common import fmt as _fmt
+from study.report.tables import read_table
 
 # --- verdict classes -----------------------------------------------------------------------------------
 CONFIRMED = "confirmed"
@@ -189,7 +190,7 @@ class StudyData:
                 frame[c] = frame[c].fillna("")
             return frame
 
-        return cls(metrics=read_metrics(r.sweep.metrics),
+        return cls(metrics=read_table(r.sweep.metrics, read_metrics),
                    bench=json.loads(r.bench.read_text()) if r.bench.exists() else None,
                    described=json.loads(r.paper.describe.read_text()),
                    manifest=json.loads(r.sweep.manifest.read_text()),

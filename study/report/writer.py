@@ -37,6 +37,7 @@ from study.report.claims import (CANDIDATE, DEVIATES_REL, VERDICTS, Claim, Study
                                  our_claims, paper_claims, paper_combinations, paths_of)
 from study.report.figures import make_all, table_markdown
 from study.report.figures.common import fmt as _fmt
+from study.report.tables import read_table
 
 #: The robots whose masses the report lists (the study's robot and the one with published masses, drawn
 #: beside it in Figure 9), as names of models/.
@@ -149,7 +150,7 @@ def verify_inputs(results: Path) -> None:
 
     sweep = ResultsDir(results).sweep
     verify_tables(sweep)
-    metrics = read_metrics(sweep.metrics)
+    metrics = read_table(sweep.metrics, read_metrics)
     missing = []
     absent = [VARIANT_PREFIX + key for key in get_spec(STATED_MODEL).variants if VARIANT_PREFIX + key not in metrics.columns]
     if absent or not (metrics.pipeline == STATED_MODEL).any():

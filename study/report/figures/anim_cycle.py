@@ -8,7 +8,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 from matplotlib.animation import FuncAnimation, PillowWriter
 
 from study.report.figures.common import plt
@@ -16,6 +15,7 @@ from study.io import atomic_path
 from study.delta.robot import Robot
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE
+from study.report.tables import read_table
 
 #: Frames per second of the GIF, and every how many samples a frame is drawn (1 ms samples: 20 ms a frame,
 #: the cycle in real time at 50 fps).
@@ -25,7 +25,7 @@ STRIDE = 20
 
 def make(results: Path, out: Path) -> dict:
     paper = ResultsDir(results).paper
-    samples = pd.read_csv(paper.cycle_samples, keep_default_na=False, na_values=[""])
+    samples = read_table(paper.cycle_samples, keep_default_na=False, na_values=[""])
     robot = Robot.from_dict(json.loads(paper.manifest.read_text())["robot"])
     ref = samples[samples.pipeline == REFERENCE].sort_values(["t", "chain"])
     theta = ref.theta.to_numpy().reshape(-1, 3)

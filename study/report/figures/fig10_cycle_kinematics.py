@@ -7,17 +7,17 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from study.report.figures.common import REFERENCE_LINE, legend_outside, plt, save, series_in
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE
+from study.report.tables import read_table
 
 QUANTITIES = (("theta", "θ (rad)"), ("omega", "ω (rad/s)"), ("alpha", "α (rad/s²)"))
 
 
 def make(results: Path, out: Path) -> dict:
-    samples = pd.read_csv(ResultsDir(results).paper.cycle_samples, keep_default_na=False, na_values=[""])
+    samples = read_table(ResultsDir(results).paper.cycle_samples, keep_default_na=False, na_values=[""])
     # each pipeline's default variant (no non-default value in its label)
     series = [s for s in series_in(samples) if s.label == s.pipeline]
     fig, axes = plt.subplots(len(QUANTITIES), 3, figsize=(12, 8), sharex=True, sharey="row", layout="constrained")

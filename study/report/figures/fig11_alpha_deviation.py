@@ -14,6 +14,7 @@ from study.report.figures.common import (DECORATION, chain_angles_deg, fmt, lege
 from study.io import read_metrics
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE
+from study.report.tables import read_table
 
 FLOOR = 1e-16  # relative error drawn at the floor of the log axis when exactly zero
 
@@ -21,7 +22,7 @@ FLOOR = 1e-16  # relative error drawn at the floor of the log axis when exactly 
 def make(results: Path, out: Path) -> dict:
     sweep = ResultsDir(results).sweep
     chain_angles = chain_angles_deg(sweep.manifest)
-    metrics = read_metrics(sweep.metrics)
+    metrics = read_table(sweep.metrics, read_metrics)
     metrics = metrics[(metrics.pipeline != REFERENCE) & (metrics.path_kind == "line") & (metrics.law == "cycloidal")
                       & (metrics.payload == 0.0) & metrics.rel_max_alpha_error.notna()]
     if metrics.empty:

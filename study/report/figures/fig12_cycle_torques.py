@@ -7,11 +7,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from study.report.figures.common import REFERENCE_LINE, legend_outside, plt, save, series_in
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE
+from study.report.tables import read_table
 
 #: The reference's terms: neutral shades and line styles (they are no pipeline-variants).
 TERMS = (("gravity", dict(color="0.45", ls=":")), ("inertia", dict(color="0.25", ls="-")),
@@ -21,8 +21,8 @@ FLOOR = 1e-12  # %: exact zeros drawn at the floor of the log axis
 
 def make(results: Path, out: Path) -> dict:
     paper = ResultsDir(results).paper
-    samples = pd.read_csv(paper.cycle_samples, keep_default_na=False, na_values=[""])
-    extras = pd.read_csv(paper.cycle_extras, keep_default_na=False, na_values=[""])
+    samples = read_table(paper.cycle_samples, keep_default_na=False, na_values=[""])
+    extras = read_table(paper.cycle_extras, keep_default_na=False, na_values=[""])
     ref = samples[samples.pipeline == REFERENCE]
     if ref.tau.isna().all():
         raise FileNotFoundError("no reference torques in the cycle data (the robot has no [inertia] section)")

@@ -11,13 +11,14 @@ from study.report.figures.common import fmt, legend_outside, plt, save, series_i
 from study.io import read_metrics
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE
+from study.report.tables import read_table
 
 FLOOR = 1e-14  # %: exact zeros drawn at the floor of the log axis
 KINDS = (("line", "cycloidal lines (elevation 45°)"), ("cycle", "pick-and-place cycles"))
 
 
 def make(results: Path, out: Path) -> dict:
-    metrics = read_metrics(ResultsDir(results).sweep.metrics)
+    metrics = read_table(ResultsDir(results).sweep.metrics, read_metrics)
     metrics = metrics[(metrics.pipeline != REFERENCE) & metrics.rel_max_tau_error.notna()
                       & (metrics.status != "failed")]
     if metrics.empty:

@@ -12,6 +12,7 @@ import pandas as pd
 from study.experiments.cases import PipelineChoice
 from study.paths import ResultsDir
 from study.report.figures.common import Series, legend_outside, plt, save
+from study.report.tables import read_table
 
 #: rad: an error of exactly zero (the sample a run starts from) drawn at this floor on the log scale;
 #: below RK4's roundoff over the cycle (~1e-13 rad), so no measured error is lifted by it.
@@ -26,7 +27,7 @@ def series_of(choice: str) -> Series:
 
 def make(results: Path, out: Path) -> dict:
     folder = ResultsDir(results).forward
-    samples = pd.read_csv(folder.cycle_samples, keep_default_na=False, na_values=[""])
+    samples = read_table(folder.cycle_samples, keep_default_na=False, na_values=[""])
     cycle = pd.read_csv(folder.cycle, keep_default_na=False, na_values=[""])
     fig, ax = plt.subplots(figsize=(8.5, 4.2), layout="constrained")
     rows = []

@@ -8,12 +8,13 @@ import pandas as pd
 
 from study.report.figures.common import DECORATION, legend_outside, plt, save
 from study.paths import ResultsDir
+from study.report.tables import read_table
 
 
 def make(results: Path, out: Path) -> dict:
     paper = ResultsDir(results).paper
     poses = pd.read_csv(paper.poses)
-    samples = pd.read_csv(paper.samples)
+    samples = read_table(paper.samples)
     fig = plt.figure(figsize=(6.5, 6.0), layout="constrained")
     ax = fig.add_subplot(projection="3d")
     # the robot in neutral shades (it is no pipeline-variant): the start dark, the end light

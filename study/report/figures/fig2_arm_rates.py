@@ -6,11 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from study.report.figures.common import REFERENCE_LINE, chain_angles_deg, fmt, legend_outside, plt, save, series_in
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE
+from study.report.tables import read_table
 
 FLOOR = 1e-17  # rad/s: exact zeros drawn at the floor of the log axis
 
@@ -18,7 +18,7 @@ FLOOR = 1e-17  # rad/s: exact zeros drawn at the floor of the log axis
 def make(results: Path, out: Path) -> dict:
     paper = ResultsDir(results).paper
     chain_angles = chain_angles_deg(paper.manifest)
-    samples = pd.read_csv(paper.samples)
+    samples = read_table(paper.samples)
     series = series_in(samples)
     fig, axes = plt.subplots(2, 3, figsize=(12, 7), sharex=True, sharey="row", layout="constrained")
     worst: dict[str, list[float]] = {s.label: [] for s in series}

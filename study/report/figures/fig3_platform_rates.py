@@ -7,12 +7,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from study.report.figures.common import fmt, legend_outside, plt, save, series_in
 from study.experiments.cases import variant_column
 from study.paths import ResultsDir
 from study.pipelines import get_spec
+from study.report.tables import read_table
 
 #: The three angle rates: neutral shades and line styles (they are no pipeline-variants).
 ANGLES = (("1st angle", dict(color="0.1", ls="-")), ("2nd angle", dict(color="0.55", ls=":")),
@@ -20,7 +20,7 @@ ANGLES = (("1st angle", dict(color="0.1", ls="-")), ("2nd angle", dict(color="0.
 
 
 def make(results: Path, out: Path) -> dict:
-    extras = pd.read_csv(ResultsDir(results).paper.extras, keep_default_na=False, na_values=[""])
+    extras = read_table(ResultsDir(results).paper.extras, keep_default_na=False, na_values=[""])
     extras = extras[extras.pipeline == "simplified"]
     rate_cols = [c for c in extras.columns if c.startswith("platform_angle_rates_")]
     if not rate_cols:

@@ -14,6 +14,7 @@ from study.report.figures.common import (DECORATION, chain_angles_deg, fmt, lege
 from study.io import read_metrics
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE
+from study.report.tables import read_table
 
 FLOOR = 1e-16  # rad/s: exact zeros drawn at the floor of the log axis
 
@@ -21,7 +22,7 @@ FLOOR = 1e-16  # rad/s: exact zeros drawn at the floor of the log axis
 def make(results: Path, out: Path, elevation: float = 45.0) -> dict:
     sweep = ResultsDir(results).sweep
     chain_angles = chain_angles_deg(sweep.manifest)
-    metrics = read_metrics(sweep.metrics)
+    metrics = read_table(sweep.metrics, read_metrics)
     # the paper's kind of path: constant-speed lines at this elevation
     metrics = metrics[(metrics.elevation == elevation) & (metrics.pipeline != REFERENCE)
                       & (metrics.path_kind == "line") & (metrics.law == "constant")]

@@ -12,6 +12,7 @@ from study.report.figures.common import (DECORATION, chain_angles_deg, fmt, lege
 from study.io import read_metrics
 from study.paths import ResultsDir
 from study.pipelines import REFERENCE
+from study.report.tables import read_table
 
 FLOOR = 1e-16  # relative error drawn at the floor of the log axis when exactly zero
 
@@ -19,7 +20,7 @@ FLOOR = 1e-16  # relative error drawn at the floor of the log axis when exactly 
 def make(results: Path, out: Path) -> dict:
     sweep = ResultsDir(results).sweep
     chain_angles = chain_angles_deg(sweep.manifest)
-    metrics = read_metrics(sweep.metrics)
+    metrics = read_table(sweep.metrics, read_metrics)
     metrics = metrics[(metrics.pipeline != REFERENCE) & (metrics.status != "failed")
                       & (metrics.path_kind == "line") & (metrics.law == "constant")]
     elevations = sorted(metrics.elevation.unique())
