@@ -235,7 +235,7 @@ def test_bad_options_one_line(given, error):
 
 
 @pytest.mark.parametrize("flags", [["--factors=-0.5"], ["--factors", "x"], ["--tracking-model", "magic"],
-                                   ["--payload-fractions=-1"]])
+                                   ["--payload-fractions=-1"], ["--jobs", "0"]])
 def test_cli_bad_input_is_one_line_and_no_file(tmp_path, capsys, flags):
     out = tmp_path / "design"
     code = main(["design", "--out", str(out), *flags])

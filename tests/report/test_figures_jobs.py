@@ -49,3 +49,11 @@ def test_figures_in_two_workers_are_the_figures_of_one_process(robot, tmp_path, 
         for a, b in zip(paths_one, paths_two):
             with open(a, "rb") as fa, open(b, "rb") as fb:
                 assert fa.read() == fb.read(), f"{name}: {a} and {b} differ"
+
+
+def test_report_jobs_must_be_positive(tmp_path, capsys):
+    from study.cli import main
+    code = main(["report", "--results", str(tmp_path / "results"), "--out", str(tmp_path / "report"), "--jobs", "0"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith("error: ") and "--jobs" in err and "\n" not in err, err
+    assert not (tmp_path / "report").exists()
