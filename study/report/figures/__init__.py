@@ -20,6 +20,12 @@ FIGURES = ("fig1_robot", "fig2_arm_rates", "fig3_platform_rates", "fig4_sparsity
            "fig17_forward_cycle", "fig18_forward_convergence")
 
 
+#: The figures that take longest to draw (CPU seconds measured on the report's results on this 2-core
+#: machine: anim_cycle 4.0, fig9_workspace 3.0, fig2_arm_rates 2.4 of 24.6 for all), handed to the workers
+#: first; an order only, the figures and the report do not depend on it.
+DRAW_FIRST = ("anim_cycle", "fig9_workspace", "fig2_arm_rates")
+
+
 def _make_one(name: str, results: Path, out: Path) -> dict:
     """One figure (``make_all``'s unit of work, run in this process or in a worker)."""
     module = importlib.import_module(f"study.report.figures.{name}")
@@ -42,8 +48,10 @@ def make_all(results: Path, out: Path, jobs: int = 1) -> dict:
     from study.experiments.workers import check_jobs, run_ordered
     if check_jobs(jobs) == 1:
         return {name: _make_one(name, results, out) for name in FIGURES}
-    made = run_ordered([(_make_one, (name, Path(results), Path(out))) for name in FIGURES], jobs)
-    return dict(zip(FIGURES, made))
+    # the longest first (list scheduling: the last figure to start is then a short one), then FIGURES order
+    order = [*(n for n in DRAW_FIRST if n in FIGURES), *(n for n in FIGURES if n not in DRAW_FIRST)]
+    made = dict(zip(order, run_ordered([(_make_one, (name, Path(results), Path(out))) for name in order], jobs)))
+    return {name: made[name] for name in FIGURES}
 
 
 def _cell(value) -> str:
