@@ -68,11 +68,15 @@ BOTH_DONE = f=$$?; test $$f -eq 0 || kill $$b 2>/dev/null; wait $$b && test $$f 
 # Each step records its wall and CPU seconds in results/timing (the report's provenance shows them); a
 # target-specific export reaches the prerequisites (sweep, maps) too.
 report: export DELTA_STUDY_TIMING = $(CURDIR)/results/timing
+# design and report take --jobs: their independent items (closed loops, figures) go to worker processes,
+# the tables and figures do not depend on it; beside a one-process step the two share the cores. The paper
+# step stays in one process: run in a worker, its rank-deficient choices' results moved by rounding (the
+# 3-1-3 angles' condition estimates, the azimuth FLARM's non-finite samples).
 report: sweep maps
 	$(CLI) paper & $(BESIDE) $(CLI) convergence; $(BOTH_DONE)
 	$(CLI) bench --no-cold-compile --out results/bench.json
-	$(CLI) design & $(BESIDE) $(CLI) forward; $(BOTH_DONE)
-	$(CLI) report
+	$(CLI) design --jobs $(JOBS) & $(BESIDE) $(CLI) forward; $(BOTH_DONE)
+	$(CLI) report --jobs $(JOBS)
 	$(CLI) html
 
 html: setup

@@ -193,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="figures and report/report.md from results/")
     report.add_argument("--results", default=None)
     report.add_argument("--out", default=None, help="default report/")
+    report.add_argument("--jobs", type=int, default=1, help="worker processes drawing the figures")
 
     html = sub.add_parser("html", help="report/index.html: the report as one self-contained page")
     html.add_argument("--report", default=None, help="report folder (default report/)")
@@ -243,6 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="payloads as fractions of the rated payload")
     design.add_argument("--tracking-model", action="append", default=None, metavar="NAME[:KEY=VALUE]",
                         help="controller model(s) of the tracking table (default: every one of the study)")
+    design.add_argument("--jobs", type=int, default=1, help="worker processes (the tables do not depend on it)")
     return parser
 
 
@@ -264,8 +266,10 @@ def cmd_design(args) -> int:
         given["payload_fractions"] = _floats("--payload-fractions", args.payload_fractions)
     if args.tracking_model:
         given["tracking_models"] = tuple(args.tracking_model)
+    if args.jobs < 1:
+        raise StudyError(f"--jobs must be at least 1, got {args.jobs}")
     folder = DesignDir(args.out) if args.out else ResultsDir().design
-    result = write_design(folder.root, DesignOptions(**given))
+    result = write_design(folder.root, DesignOptions(**given), jobs=args.jobs)
     cpu = result.cpu_seconds
     print(f"design: sizing {len(result.sizing)} rows, mass sweep {len(result.sensitivity)}, tracking "
           f"{len(result.tracking)} -> {folder.root} ({sum(cpu.values()):.1f} s CPU: "
@@ -522,17 +526,22 @@ def cmd_robots(args) -> int:
 
 def cmd_maps(args) -> int:
     from study.experiments.maps import compute_maps
+    from study.experiments.workers import worker_pool
     from study.paths import RESULTS
     from study.delta.library import load, robot_names
 
     if args.jobs < 1:
         raise StudyError(f"--jobs must be at least 1, got {args.jobs}")
-    for name in args.robot or ["d3s800"]:
+    names = args.robot or ["d3s800"]
+    for name in names:
         if name not in robot_names():
             raise StudyError(f"--robot {name!r} is not a robot of models/; known: {', '.join(robot_names())}")
-        run = compute_maps(load(name), name, args.out or RESULTS, deviation=not args.no_deviation, jobs=args.jobs)
-        print(f"maps of {name} -> {run.folder.root} (working height {run.working_height:.4f} m; "
-              + ", ".join(f"{k} {v:.1f} s" for k, v in run.seconds.items()) + ")")
+    with worker_pool(args.jobs) as pool:  # one pool for every robot: its workers start once
+        for name in names:
+            run = compute_maps(load(name), name, args.out or RESULTS, deviation=not args.no_deviation,
+                               jobs=args.jobs, pool=pool)
+            print(f"maps of {name} -> {run.folder.root} (working height {run.working_height:.4f} m; "
+                  + ", ".join(f"{k} {v:.1f} s" for k, v in run.seconds.items()) + ")")
     return 0
 
 
@@ -689,8 +698,10 @@ def cmd_report(args) -> int:
     from study.paths import REPORT, RESULTS
     from study.report.writer import write_report
 
+    if args.jobs < 1:
+        raise StudyError(f"--jobs must be at least 1, got {args.jobs}")
     try:
-        path = write_report(args.results or RESULTS, args.out or REPORT)
+        path = write_report(args.results or RESULTS, args.out or REPORT, jobs=args.jobs)
     except FileNotFoundError as exc:
         raise StudyError(f"report input missing ({exc.filename}); run 'make report' for the whole chain") from None
     print(f"report -> {path}")

@@ -41,19 +41,18 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from study.blas import single_threaded_workers
 from study.errors import StudyError, UnreachableError
 from study.experiments.compare import compare
 from study.experiments.design import DEVIATION_PIPELINE, DEVIATION_VARIANT
+from study.experiments.workers import worker_pool
 from study.io import atomic_paths
 from study.delta.kinematics import arm_rate_jacobian, inverse_kinematics
 from study.delta.robot import Robot
@@ -244,11 +243,11 @@ def _deviation_chunk(robot: Robot, points: np.ndarray, options: MapOptions) -> l
 #: pickling of a task (a Robot and a few points) is negligible against its ~0.3 s of solving.
 DEVIATION_CHUNK = 8
 def deviation_map(robot: Robot, name: str, options: MapOptions = MapOptions(), z_w: float | None = None,
-                  jobs: int = 1) -> pd.DataFrame:
+                  jobs: int = 1, pool=None) -> pd.DataFrame:
     """``deviation.csv``: both slices on the coarse grid, one row per grid point (module docstring).
 
-    The runs go to ``jobs`` spawned worker processes with one BLAS thread each (``study.blas``);
-    the table does not depend on ``jobs``.
+    The runs go to ``pool`` (a ``study.experiments.workers.worker_pool``), or to a pool of ``jobs`` workers
+    made for this map; the table does not depend on either.
     """
     if not isinstance(jobs, int) or jobs < 1:
         raise StudyError(f"jobs must be a positive integer, got {jobs!r}")
@@ -261,10 +260,9 @@ def deviation_map(robot: Robot, name: str, options: MapOptions = MapOptions(), z
     inside = np.flatnonzero(frame.reachable.to_numpy())
     points = frame[["x", "y", "z"]].to_numpy()[inside]
     chunks = [points[k:k + DEVIATION_CHUNK] for k in range(0, len(points), DEVIATION_CHUNK)]
-    with single_threaded_workers(), ProcessPoolExecutor(max_workers=jobs,
-                                                       mp_context=multiprocessing.get_context("spawn")) as pool:
-        rows = [row for chunk in pool.map(_deviation_chunk, [robot] * len(chunks), chunks,
-                                          [options] * len(chunks)) for row in chunk]
+    with (nullcontext(pool) if pool is not None else worker_pool(jobs)) as workers:
+        rows = [row for chunk in workers.map(_deviation_chunk, [robot] * len(chunks), chunks,
+                                             [options] * len(chunks)) for row in chunk]
     table = pd.DataFrame({"status": "unreachable", "rel_omega_error": np.nan, "abs_theta_error": np.nan,
                           "message": ""}, index=frame.index)
     for k, row in zip(inside, rows):
@@ -283,9 +281,10 @@ class MapsRun:
 
 
 def compute_maps(robot: Robot, name: str, results: Path, options: MapOptions = MapOptions(),
-                 deviation: bool = True, jobs: int = 1) -> MapsRun:
+                 deviation: bool = True, jobs: int = 1, pool=None) -> MapsRun:
     """Compute and write a robot's maps (``workspace.csv``, ``deviation.csv`` unless ``deviation`` is False,
-    ``manifest.json``) under ``results/maps/<name>/``, all files together or none."""
+    ``manifest.json``) under ``results/maps/<name>/``, all files together or none. ``pool``: a
+    ``worker_pool`` of ``jobs`` workers to run the deviation map in (default: one made for it)."""
     folder = maps_dir(results, name)
     seconds = {}
     start = time.perf_counter()
@@ -295,7 +294,7 @@ def compute_maps(robot: Robot, name: str, results: Path, options: MapOptions = M
     tables = {folder.workspace: workspace}
     if deviation:
         start = time.perf_counter()
-        tables[folder.deviation] = deviation_map(robot, name, options, z_w, jobs)
+        tables[folder.deviation] = deviation_map(robot, name, options, z_w, jobs, pool)
         seconds["deviation"] = time.perf_counter() - start
     manifest = {"robot_name": name, "robot": robot.to_dict(), "working_height": z_w,
                 "slices": {"horizontal": f"z = {z_w:.6g} m", "vertical": "plane of e_z and chain 1's e_r, u = s"},
