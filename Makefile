@@ -48,7 +48,7 @@ bench: setup
 # one per pipeline and variant) recomputed and compared first; the store is rewritten with the grid's cases
 # (commit it with the report). `make store` recomputes every case and rewrites the store deliberately.
 STORE       := results/store
-STORE_CHECK ?= 0.1
+STORE_CHECK ?= 0.05
 sweep: setup
 	$(CLI) sweep --preset report --jobs $(JOBS) --store $(STORE) --store-check $(STORE_CHECK)
 

@@ -172,7 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "of them to check it, and rewrite it with this sweep's cases (make report: results/store)")
     sweep.add_argument("--store-check", type=float, default=None, metavar="FRACTION",
                        help="share of the cases taken from the store that are recomputed and compared "
-                            "(at least one per pipeline and variant; default 0.1)")
+                            "(at least one per pipeline and variant; default 0.05)")
     sweep.add_argument("--refresh-store", action="store_true",
                        help="compute every case anew (the local cache still serves) and rewrite the store")
     sweep.add_argument("--samples", action="store_true",

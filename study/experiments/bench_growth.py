@@ -69,13 +69,16 @@ GROWTH_SECONDS = 0.05
 GROWTH_DTS = (1e-3, 1e-4, 1e-5, 1e-6)
 GROWTH_ROUNDS = 3
 GROWTH_RUN_BUDGET_S = 5.0
-#: Growth with the cases: sweeps of these many cases (half loop-closure, half simplified, on the first 0.05 s
-#: of lines at elevation 45 deg in as many plan angles), the least CPU of ``CASE_ROUNDS`` rounds each (the
-#: 100-case sweep takes ~5 CPU s; the noise of a CPU time is interruptions and cache pollution, which only add:
-#: with one round the 10-case sweep once cost 0.88 s and the 30-case 1.29, an exponent of 0.74 for ~0.98).
+#: Growth with the cases: sweeps of these many cases of the loop closure (on the first 0.05 s of lines at
+#: elevation 45 deg in as many plan angles), the least CPU of ``CASE_ROUNDS`` rounds each. The cheapest
+#: pipeline, so that what grows is the sweep's own machinery (keys, cache, tables), the part every pipeline
+#: shares; a pipeline's own cost per case is the growth with samples above (with the simplified model beside
+#: it, the part cost ~14 CPU s of the bench's ~50). The noise of a CPU time is interruptions and cache
+#: pollution, which only add: with one round the 10-case sweep once cost 0.88 s and the 30-case 1.29, an
+#: exponent of 0.74 for ~0.98.
 CASE_COUNTS = (10, 30, 100)
 CASE_ROUNDS = 2
-CASE_PIPELINES = ("loop-closure", "simplified")
+CASE_PIPELINES = ("loop-closure",)
 #: A fitted exponent above this is flagged superlinear: 15 % above linear, beyond the scatter of the slope
 #: of timings of one shared machine (the exponents of linear loops measured here lie within 0.85-1.05).
 SUPERLINEAR = 1.15

@@ -50,7 +50,7 @@ def test_cases_from_the_store_give_the_same_tables_byte_for_byte(robot, stored):
     store = StoreDir(root / "store")
     before = {p.name: p.stat().st_mtime_ns for p in (*store.tables, store.manifest)}
     again = sweep(cases(), robot, root / "restored", progress=False, store=store.root)
-    # every case from the store; one per label recomputed and compared (4 labels, 2 cases each: ceil(0.2) = 1)
+    # every case from the store; one per label recomputed and compared (4 labels, 2 cases each: ceil(0.05 x 2) = 1)
     assert (again.n_run, again.n_restored, again.n_checked) == (0, 8, 4)
     for name, data in tables.items():
         assert (root / "restored" / name).read_bytes() == data, name

@@ -43,9 +43,10 @@ from study.provenance import provenance
 from study.experiments.sweep.cache import is_regular_file
 
 #: Share of the cases taken from the store that a sweep recomputes and compares (at least one per label).
-#: One in ten costs ~10 % of the sweep's computation; with one per label a changed pipeline is caught
-#: whatever fraction is set.
-DEFAULT_CHECK_FRACTION = 0.1
+#: One in twenty costs ~5 % of the sweep's computation (~80 of the report's 1416 cases, ~20 s on 2 cores);
+#: with one per label a changed pipeline is caught whatever fraction is set, and CI's regression recomputes
+#: its own 168 cases beside it.
+DEFAULT_CHECK_FRACTION = 0.05
 
 #: A store file larger than this is not one (the report's store is ~3 MB).
 STORE_MAX_BYTES = 256 * 2**20
