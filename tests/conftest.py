@@ -14,6 +14,29 @@ def paper_path(robot):
     return straight_line(robot)
 
 
+#: The controller models of the small design study: the exact model, the simplified model without its rods'
+#: mass, and PD only.
+DESIGN_TRACKED = ("reference", "simplified:rod_mass=ignored", "none")
+
+
+@pytest.fixture(scope="session")
+def design_results(tmp_path_factory):
+    """results/ holding one small design study (``write_design``), made once for the session and read by
+    tests/experiments/test_design_study.py and the figures' small results (tests/report/test_figures.py): one
+    robot, one mass factor, one payload, three controller models, both plants (Pinocchio with the masses off
+    only, the study's own cut), on the paper's path. Read-only: a test that edits it works on a copy."""
+    from study.delta.trajectory import PathSpec
+    from study.experiments.design_study import DesignOptions, write_design
+    from study.paths import ResultsDir
+
+    results = tmp_path_factory.mktemp("design") / "results"
+    options = DesignOptions(robots=("d3s800",), factors=(2.0,), payload_fractions=(1.0,),
+                            sensitivity_tracking={"d3s800": ("lumped-mass:split=half",)},
+                            tracking_models=DESIGN_TRACKED, path=PathSpec())
+    write_design(ResultsDir(results).design.root, options)
+    return results, options
+
+
 # Hypothesis profiles of tests/pipelines/test_properties.py (registered here: --hypothesis-profile is applied when pytest
 # configures itself, before test modules are imported). default: few examples, derandomized and without the
 # example database, so that `make test` is reproducible and fast; long: a real search (`make property`).

@@ -32,15 +32,18 @@ TRACKED = ("reference", "simplified:rod_mass=ignored", "none")
 
 
 @pytest.fixture(scope="module")
-def small(tmp_path_factory):
-    """results/ holding the design study on one robot, one factor, one payload, three controller models,
-    one plant (about 10 s)."""
-    results = tmp_path_factory.mktemp("design") / "results"
-    options = DesignOptions(robots=("d3s800",), factors=(2.0,), payload_fractions=(1.0,),
-                            sensitivity_tracking={"d3s800": ("lumped-mass:split=half",)}, tracking_models=TRACKED,
-                            plants=("reference",), path=PATH)
-    write_design(ResultsDir(results).design.root, options)
+def small(design_results):
+    """results/ holding the design study on one robot, one factor, one payload, three controller models, both
+    plants (Pinocchio with the masses off only): the session's ``design_results`` (tests/conftest.py), which
+    the figures' small results share (about 12 s, made once)."""
+    results, options = design_results
+    assert options.tracking_models == TRACKED and options.path == PATH and options.plants[0] == "reference"
     return results, DesignData.load(results), options
+
+
+def _first_plant(tracking: pd.DataFrame) -> pd.DataFrame:
+    """The reference plant's rows of the tracking table, indexed by model and mass case."""
+    return tracking[tracking.plant == "reference"].set_index(["model", "masses"])
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +103,7 @@ def test_sensitivity_rows_are_direct_calls(small, robot_d3s):
 
 def test_tracking_table(small, robot_d3s):
     _, data, options = small
-    t = data.tracking.set_index(["model", "masses"])
+    t = _first_plant(data.tracking)
     assert (data.tracking.status == "ok").all(), data.tracking.message.tolist()
     exact = t.loc[("reference", MASSES_RIGHT)]
     # exact model, exact plant, masses right: only the zero-order hold's error (3.6e-8 m measured on this
@@ -126,18 +129,20 @@ def test_tracking_table(small, robot_d3s):
     assert row.pick_place_error == row.end_error_1 == result.segment_end_errors()[-1]
 
 
-def test_a_second_plant_agrees(tmp_path):
+def test_a_second_plant_agrees(small):
     # Pinocchio's constrained dynamics as the plant, masses off only (the study's own cut): the same
     # controller must track as on the reference plant. Both plants promise their arm angles to 1e-9 rad
     # against tracking errors of ~1e-4 rad, so the two agree to 1e-4 relative at least (1e-10 measured)
-    options = DesignOptions(robots=("d3s800",), tracking_models=("reference",), plants=("reference", "pinocchio"),
-                            plant_masses={"pinocchio": (MASSES_OFF,)}, path=PATH)
-    from study.experiments.design_study import tracking_table
-    t = tracking_table(options)
+    _, data, _ = small
+    t = data.tracking[data.tracking.model == "reference"]
     assert t[["plant", "masses"]].values.tolist() == [["reference", MASSES_RIGHT], ["reference", MASSES_OFF],
                                                       ["pinocchio", MASSES_OFF]]
     ref, pin = t.max_position_error.iloc[1], t.max_position_error.iloc[2]
     assert abs(pin / ref - 1.0) < 1e-4 and (t.status == "ok").all()
+    # every controller model, not only the exact one: the same agreement with the masses off
+    off = data.tracking[data.tracking.masses == MASSES_OFF].pivot(index="model", columns="plant",
+                                                                   values="max_position_error")
+    assert (abs(off.pinocchio / off.reference - 1.0) < 1e-4).all()
 
 
 def test_manifest(small):
@@ -147,7 +152,8 @@ def test_manifest(small):
     assert m["kind"] == "design" and {"date", "git_commit", "packages"} <= set(m["provenance"])
     assert set(study_packages()) <= set(m["provenance"]["packages"])
     assert m["choices"]["factors"] == [2.0] and m["choices"]["tracking_models"] == list(TRACKED)
-    assert m["files"]["tracking.csv"]["rows"] == len(data.tracking) == 2 * len(TRACKED)
+    # the reference plant with the masses right and off, Pinocchio with the masses off only
+    assert m["files"]["tracking.csv"]["rows"] == len(data.tracking) == (2 + 1) * len(TRACKED)
     assert set(m["cpu_seconds"]) == {"sizing", "sensitivity", "tracking"}
 
 
@@ -178,7 +184,8 @@ def test_answer_lines_quote_the_tables(small):
     assert f"peak torque by {lo:+.3g} to {hi:+.3g} %" in sizing_line
     assert "`simplified rod_mass=ignored` misstates" in sizing_line and "not conservative" in sizing_line
     # the control line: the simplified model with masses off, and the exact model, in mm from the table
-    t = data.tracking.set_index(["model", "masses"])
+    # (the first plant's, the reference)
+    t = _first_plant(data.tracking)
     for model in ("simplified:rod_mass=ignored", "reference"):
         assert f"{1e3 * t.loc[(model, MASSES_OFF)].max_position_error:.3g} mm" in control_line
     assert f"{1e3 * t.loc[('reference', MASSES_OFF)].pick_place_error:.3g} mm" in control_line
@@ -215,7 +222,7 @@ def test_figures(small, tmp_path):
     # Figure 16's table: the reference plant's numbers, in mm
     made = fig16_tracking.make(results, tmp_path)
     row = made["table"].set_index("model").loc["none (PD only)"]
-    t = data.tracking.set_index(["model", "masses"])
+    t = _first_plant(data.tracking)
     assert math.isclose(row["max, masses right (mm)"], 1e3 * t.loc[("none", MASSES_RIGHT)].max_position_error)
 
 

@@ -10,6 +10,7 @@ import importlib
 import itertools
 import json
 import re
+import shutil
 
 import matplotlib
 import matplotlib.colors
@@ -46,9 +47,9 @@ TINY_MAPS = MapOptions(points=9, deviation_points=3, prepass_points=61, height_p
 MAX_CAPTION_WORDS = 60
 
 
-def build_small_results(robot, results):
-    """Every input of every figure, small: sweep, paper path and cycle, maps, dt convergence, a bench and the
-    forward study."""
+def build_small_results(robot, results, design):
+    """Every input of every figure, small: sweep, paper path and cycle, maps, dt convergence, a bench, the
+    design study (copied from the results folder ``design``) and the forward study."""
     parse = PipelineChoice.parse
     cases = build_cases([parse(c) for c in SWEEP_CHOICES], line_paths([30.0, 45.0], [20.0, 45.0], duration=0.03))
     cases += build_cases([parse(c) for c in TORQUE_SMALL],
@@ -66,11 +67,9 @@ def build_small_results(robot, results):
     short = PathSpec(duration=0.01).trajectory(robot)
     timing = bench(robot, short, ["loop-closure", "simplified"], repeats=1, cold_compile=False)
     ResultsDir(results).bench.write_text(json.dumps(timing))
-    # the design study (Figures 15 and 16) on one robot, one factor, one payload, three controller models
-    from study.experiments.design_study import DesignOptions, write_design
-    write_design(ResultsDir(results).design.root, DesignOptions(
-        robots=("d3s800",), factors=(2.0,), payload_fractions=(1.0,),
-        tracking_models=("reference", "simplified:rod_mass=ignored", "none"), path=PathSpec()))
+    # the design study (Figures 15 and 16) on one robot, one factor, one payload, three controller models, both
+    # plants: the session's small design study (tests/conftest.py), which test_design_study.py checks
+    shutil.copytree(ResultsDir(design).design.root, ResultsDir(results).design.root)
     # the forward study on a 0.03 s line, two cheap engines, a short swing, one timing round
     write_forward_study(robot, ResultsDir(results).forward.root,
                         path=PathSpec(kind="line", law="cycloidal", distance=0.01, duration=0.03),
@@ -80,9 +79,9 @@ def build_small_results(robot, results):
 
 
 @pytest.fixture(scope="module")
-def drawn(robot, tmp_path_factory):
+def drawn(robot, tmp_path_factory, design_results):
     """Every figure module on the small results: its data, and its matplotlib figure (kept open)."""
-    results = build_small_results(robot, tmp_path_factory.mktemp("results"))
+    results = build_small_results(robot, tmp_path_factory.mktemp("results"), design_results[0])
     out = tmp_path_factory.mktemp("figures")
     figures, close = {}, plt.close
     made = {}
@@ -135,7 +134,9 @@ def test_every_figure_is_drawn(drawn):
 @pytest.mark.parametrize("name", [f for f in FIGURES if f != "anim_cycle"])
 def test_legend_outside_the_data_and_no_title_collides(drawn, name):
     fig = drawn[1][name]
-    fig.canvas.draw()
+    # the layout of a full draw (constrained layout, tick labels, title positions) without rasterizing it:
+    # the boxes compared below are the same, at a fraction of canvas.draw()'s cost
+    fig.draw_without_rendering()
     renderer = fig.canvas.get_renderer()
     axes = [ax for ax in fig.axes if ax.get_visible()]
     for legend in _legends(fig):
