@@ -15,9 +15,6 @@ import pytest
 from study.errors import StudyError
 from study.report.html import write_html
 
-#: The pick-and-place cycle of the paper step through a few cheap choices (the full set takes ~15 s).
-SMALL_CYCLE = ("loop-closure", "simplified", "lumped-mass")
-
 pytest.importorskip("markdown", reason="the HTML report needs the docs extra: pip install -e '.[docs]'")
 
 #: The colour of the test figure, RGB in [0, 1]: one no figure of the study uses, to find it in a screenshot.
@@ -169,23 +166,12 @@ def test_errors_name_what_is_missing(tmp_path, small_report):
 
 
 @pytest.fixture(scope="module")
-def generated_report(robot, tmp_path_factory) -> Path:
-    """A small study's real report (as in test_report.py): two short paths, two pipelines (the figures are
-    most of its ~5 s)."""
-    from study.experiments.cases import PipelineChoice, build_cases, line_paths
-    from study.experiments.paper_path import write_paper_data
-    from study.report.writer import write_report
-    from study.experiments.sweep import sweep
-
-    tmp = tmp_path_factory.mktemp("html")
-    results = tmp / "results"
-    choices = [PipelineChoice.parse(c) for c in ("loop-closure", "simplified")]
-    sweep(build_cases(choices, line_paths([30.0, 45.0], [45.0], duration=0.03)), robot, results / "sweep",
-          progress=False)
-    write_paper_data(robot, results / "paper", choices=("loop-closure", "simplified"),
-                     cycle_choices=SMALL_CYCLE)
-    write_report(results, tmp / "report")
-    return tmp / "report"
+def generated_report(study_report, tmp_path_factory) -> Path:
+    """A small study's real report: the session's (tests/report/conftest.py, the one test_report.py checks),
+    copied so that the page is written beside a copy of it."""
+    copy = tmp_path_factory.mktemp("html") / "report"
+    shutil.copytree(study_report, copy)
+    return copy
 
 
 def _pipe_tables(markdown_text: str) -> list[int]:

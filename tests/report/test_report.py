@@ -13,42 +13,22 @@ import pytest
 from study.cli import main
 from study.io import read_metrics, write_csv
 
-from study.experiments.paper_path import write_paper_data
 from study.report.figures.common import fmt as _fmt
-from study.report.writer import write_report
 from study.experiments.cases import PipelineChoice, build_cases, line_paths
 from study.experiments.sweep import sweep
 from study.report.claims import PAPER_LITERAL, QUOTES, normalise
 
-#: The pick-and-place cycle of the paper step through a few cheap choices (the full set takes ~15 s).
-SMALL_CYCLE = ("loop-closure", "simplified", "lumped-mass")
-
-
-@pytest.fixture(scope="module")
-def small_results(robot, tmp_path_factory):
-    """A small study's results/ (a three-pipeline sweep and the paper path), made once for this module."""
-    results = tmp_path_factory.mktemp("study") / "results"
-    choices = [PipelineChoice.parse(c) for c in ("loop-closure", "simplified", "mujoco")]
-    sweep(build_cases(choices, line_paths([30.0, 45.0], [45.0], duration=0.03)), robot, results / "sweep",
-          progress=False)
-    write_paper_data(robot, results / "paper",
-                     choices=("loop-closure", "simplified", "simplified:orientation=euler313,solver=lstsq",
-                              PAPER_LITERAL),
-                     cycle_choices=SMALL_CYCLE)
-    return results
-
-
-def test_report_from_small_results(small_results, tmp_path):
+def test_report_from_small_results(small_results, study_report):
+    # small_results and study_report: the session's small study and its report (tests/report/conftest.py)
     results = small_results
-    path = write_report(results, tmp_path / "report")
-    text = path.read_text()
+    text = (study_report / "report.md").read_text()
     # the sections in the order a reader needs them
     order = ["## The answer in brief", "## The paper's claims", "## Beyond the paper", "## Methods", "## Models",
              "## Figures", "## Provenance"]
     assert [text.index(s) for s in order] == sorted(text.index(s) for s in order)
     for figure in ("fig1_robot", "fig2_arm_rates", "fig3_platform_rates", "fig4_sparsity", "fig5_deviation"):
-        assert (tmp_path / "report" / "figures" / f"{figure}.png").exists()
-        assert not (tmp_path / "report" / "figures" / f"{figure}.svg").exists()  # PNG only (FORMATS)
+        assert (study_report / "figures" / f"{figure}.png").exists()
+        assert not (study_report / "figures" / f"{figure}.svg").exists()  # PNG only (FORMATS)
     # no bench run and no convergence table in these results: the report says so instead of drawing
     assert "`fig6_cost`: not drawn" in text and "`fig7_convergence`: not drawn" in text
     # the claim about the stated model quotes the sweep's own number
@@ -126,8 +106,8 @@ def _table_rows(section: str) -> list[list[str]]:
     return rows
 
 
-def test_report_structure_quotes_and_the_papers_own_combination(small_results, tmp_path):
-    text = write_report(small_results, tmp_path / "report").read_text()
+def test_report_structure_quotes_and_the_papers_own_combination(small_results, study_report):
+    text = (study_report / "report.md").read_text()
     # the answer: at most six bullets, the first one carrying a number
     brief = _section(text, "## The answer in brief")
     bullets = [line for line in brief.splitlines() if line.startswith("- ")]
