@@ -49,3 +49,17 @@ else:
                                           deadline=None)
     _hypothesis_settings.register_profile("long", max_examples=300, deadline=None, database=None)
     _hypothesis_settings.load_profile("default")
+
+
+@pytest.fixture(scope="session")
+def tiny_maps_results(tmp_path_factory):
+    """results/ holding the D3S-800's maps on a tiny grid (``compute_maps``: 9 x 9 workspace points, 3 x 3
+    deviation points), made once for the session and read by tests/experiments/test_maps.py and the figures'
+    small results (a spawned worker costs ~1.5 s to start). Returns the folder, the MapsRun and the options.
+    Read-only: a test that edits it works on a copy."""
+    from study.delta.library import load
+    from study.experiments.maps import MapOptions, compute_maps
+
+    options = MapOptions(points=9, deviation_points=3, prepass_points=61, height_points=60)
+    results = tmp_path_factory.mktemp("maps") / "results"
+    return results, compute_maps(load("d3s800"), "d3s800", results, options), options

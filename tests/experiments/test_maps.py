@@ -70,10 +70,11 @@ def test_working_height_is_a_minimum_of_the_condition_number_on_the_axis():
 
 
 @pytest.fixture(scope="module")
-def tiny_maps(tmp_path_factory):
-    """The D3S-800's maps on the TINY grid, computed once (a spawned worker costs ~1.5 s to start)."""
-    results = tmp_path_factory.mktemp("results")
-    return results, compute_maps(load("d3s800"), "d3s800", results, TINY)
+def tiny_maps(tiny_maps_results):
+    """The D3S-800's maps on the TINY grid: the session's (tests/conftest.py), computed once."""
+    results, run, options = tiny_maps_results
+    assert options == TINY
+    return results, run
 
 
 def test_compute_maps_writes_tidy_tables_and_a_manifest(tiny_maps):

@@ -23,11 +23,10 @@ from study.experiments.bench import bench
 from study.experiments.cases import PipelineChoice, build_cases, line_paths
 from study.experiments.design import STUDY_CHOICES, TORQUE_CHOICES
 from study.experiments.forward_study import write_forward_study
-from study.experiments.maps import MapOptions, compute_maps
+from study.experiments.maps import MapOptions, maps_dir
 from study.experiments.paper_path import CYCLE_CHOICES, PAPER_PATH_CHOICES, write_paper_data
 from study.experiments.sweep import sweep
 from study.io import write_csv
-from study.delta.library import load
 from study.delta.trajectory import PathSpec
 from study.paths import ResultsDir
 from study.pipelines import get_spec, pipeline_names
@@ -47,9 +46,10 @@ TINY_MAPS = MapOptions(points=9, deviation_points=3, prepass_points=61, height_p
 MAX_CAPTION_WORDS = 60
 
 
-def build_small_results(robot, results, design):
-    """Every input of every figure, small: sweep, paper path and cycle, maps, dt convergence, a bench, the
-    design study (copied from the results folder ``design``) and the forward study."""
+def build_small_results(robot, results, design, maps):
+    """Every input of every figure, small: sweep, paper path and cycle, maps (copied from the results folder
+    ``maps``, on TINY_MAPS), dt convergence, a bench, the design study (copied from the results folder ``design``)
+    and the forward study."""
     parse = PipelineChoice.parse
     cases = build_cases([parse(c) for c in SWEEP_CHOICES], line_paths([30.0, 45.0], [20.0, 45.0], duration=0.03))
     cases += build_cases([parse(c) for c in TORQUE_SMALL],
@@ -58,7 +58,7 @@ def build_small_results(robot, results, design):
                          ("",), (0.0, 2.0))
     sweep(cases, robot, results / "sweep", progress=False)
     write_paper_data(robot, results / "paper", choices=PAPER_SMALL, cycle_choices=CYCLE_SMALL)
-    compute_maps(load("d3s800"), "d3s800", results, TINY_MAPS)
+    shutil.copytree(maps_dir(maps, "d3s800").root, maps_dir(results, "d3s800").root)  # the session's tiny maps
     table = convergence_step.convergence(robot, choices=("simplified:position=integrate,solver=lu",),
                                          dts=(5e-3, 2.5e-3))
     folder = ResultsDir(results).convergence
@@ -79,9 +79,12 @@ def build_small_results(robot, results, design):
 
 
 @pytest.fixture(scope="module")
-def drawn(robot, tmp_path_factory, design_results):
-    """Every figure module on the small results: its data, and its matplotlib figure (kept open)."""
-    results = build_small_results(robot, tmp_path_factory.mktemp("results"), design_results[0])
+def drawn(robot, tmp_path_factory, design_results, tiny_maps_results):
+    """Every figure module on the small results: its data, and its matplotlib figure (kept open). The design
+    study and the maps are the session's (tests/conftest.py)."""
+    assert tiny_maps_results[2] == TINY_MAPS
+    results = build_small_results(robot, tmp_path_factory.mktemp("results"), design_results[0],
+                                  tiny_maps_results[0])
     out = tmp_path_factory.mktemp("figures")
     figures, close = {}, plt.close
     made = {}
