@@ -212,15 +212,16 @@ def test_missing_results(tmp_path):
 def test_figures(small, tmp_path):
     from study.report.figures import fig15_mass_sensitivity, fig16_tracking
     results, data, _ = small
+    drawn = {}
     for module, name in ((fig15_mass_sensitivity, "fig15_mass_sensitivity"), (fig16_tracking, "fig16_tracking")):
-        made = module.make(results, tmp_path)
+        made = drawn[name] = module.make(results, tmp_path)
         assert (tmp_path / f"{name}.png").stat().st_size > 0
         text = module.caption(made)
         assert text.startswith("**Figure") and len(text.split()) <= 60
         assert isinstance(made["table"], pd.DataFrame) and len(made["table"]) > 0
         assert module.table(made) == made["table"].to_dict("records")
     # Figure 16's table: the reference plant's numbers, in mm
-    made = fig16_tracking.make(results, tmp_path)
+    made = drawn["fig16_tracking"]
     row = made["table"].set_index("model").loc["none (PD only)"]
     t = _first_plant(data.tracking)
     assert math.isclose(row["max, masses right (mm)"], 1e3 * t.loc[("none", MASSES_RIGHT)].max_position_error)

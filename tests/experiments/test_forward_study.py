@@ -145,31 +145,35 @@ def test_free_swing_over_the_design_duration_keeps_the_reference_energy(robot):
     assert summary.max_drift_J < 1e-9
 
 
-def test_figures_and_captions(study, tmp_path):
-    for module in (fig17_forward_cycle, fig18_forward_convergence):
-        data = module.make(study, tmp_path)
+@pytest.fixture(scope="module")
+def drawn(study, tmp_path_factory):
+    """Figures 17 and 18 drawn once from the study: name -> (module, what make returned)."""
+    out = tmp_path_factory.mktemp("figures")
+    return {name: (module, module.make(study, out)) for name, module in
+            (("fig17_forward_cycle", fig17_forward_cycle), ("fig18_forward_convergence", fig18_forward_convergence))}
+
+
+def test_figures_and_captions(study, drawn):
+    for module, data in drawn.values():
         png = [p for p in data["paths"] if p.endswith(".png")]
         assert png and all(open(p, "rb").read(8) == b"\x89PNG\r\n\x1a\n" for p in png)
         assert len(module.caption(data).split()) <= 60
     # the tables under the figures are the study's numbers
     cycle = read(ResultsDir(study).forward.cycle)
-    rows = fig17_forward_cycle.table(fig17_forward_cycle.make(study, tmp_path))
+    rows = fig17_forward_cycle.table(drawn["fig17_forward_cycle"][1])
     assert [r["max abs Δθ (rad)"] for r in rows] == list(cycle.max_theta_error)
     assert [r["status"] for r in rows] == list(cycle.status)
     convergence = read(ResultsDir(study).forward.convergence)
-    rows = fig18_forward_convergence.table(fig18_forward_convergence.make(study, tmp_path))
+    rows = fig18_forward_convergence.table(drawn["fig18_forward_convergence"][1])
     orders = convergence.groupby("choice", sort=False).order.first()
     assert [r["observed order"] for r in rows] == [f"{v:.2f}" for v in orders]
 
 
-def test_section_quotes_the_tables(study, tmp_path):
+def test_section_quotes_the_tables(study, drawn):
     folder = ResultsDir(study).forward
     cycle, convergence, energy = read(folder.cycle), read(folder.convergence), read(folder.energy)
-    figures = {}
-    for name, module in (("fig17_forward_cycle", fig17_forward_cycle),
-                         ("fig18_forward_convergence", fig18_forward_convergence)):
-        data = module.make(study, tmp_path)
-        figures[name] = {**data, "caption": module.caption(data), "table": module.table(data)}
+    figures = {name: {**data, "caption": module.caption(data), "table": module.table(data)}
+               for name, (module, data) in drawn.items()}
     lines = forward_section.section(study, figures)
     assert lines[0] == "### Forward dynamics"
     drift = fs.energy_summary(energy).set_index("choice").max_drift_J
