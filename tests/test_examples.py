@@ -3,6 +3,7 @@ kernel (nbclient), and what they print is the study's own numbers."""
 
 import json
 import re
+import runpy
 import shutil
 import subprocess
 import sys
@@ -57,10 +58,14 @@ def test_script_validates_a_user_robot_file(tmp_path):
     assert abs(rows[0][4] - default.metrics.peak_omega.iloc[0]) > 1e-3
 
 
-def test_script_error_is_one_line_and_exit_2(tmp_path):
-    out = subprocess.run([sys.executable, str(EXAMPLES / "validate_my_robot.py"), "--variant", "flarm=sideways"],
-                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
-    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "flarm" in out.stderr
+def test_script_error_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
+    # The script's own main() in this process (the fresh interpreter is test_script_validates_a_user_robot_file's):
+    # its return value is the exit status (``sys.exit(main())``), its stderr the one error line.
+    monkeypatch.chdir(tmp_path)
+    script = runpy.run_path(str(EXAMPLES / "validate_my_robot.py"), run_name="validate_my_robot")
+    assert script["main"](["--variant", "flarm=sideways"]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.count("\n") == 1 and "flarm" in captured.err and captured.out == ""
 
 
 def test_notebook_runs(tmp_path, monkeypatch):

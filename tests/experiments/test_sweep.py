@@ -332,10 +332,11 @@ def test_code_fingerprint_is_the_same_in_two_clones_and_follows_one_byte(tmp_pat
     """Regression: the fingerprint hashed absolute file paths, so the same commit in two clones gave
     different case keys and a cache never served another clone."""
     a, b = _tree_copy(tmp_path / "a"), _tree_copy(tmp_path / "b")
-    assert _fingerprint_in(a, "lumped-mass") == _fingerprint_in(b, "lumped-mass") == code_fingerprint("lumped-mass")
+    in_a = _fingerprint_in(a, "lumped-mass")
+    assert in_a == _fingerprint_in(b, "lumped-mass") == code_fingerprint("lumped-mass")
     source = b / "study" / "pipelines" / "lumped_mass.py"  # one of the pipeline's declared sources
     source.write_bytes(source.read_bytes() + b" ")
-    assert _fingerprint_in(b, "lumped-mass") != _fingerprint_in(a, "lumped-mass")
+    assert _fingerprint_in(b, "lumped-mass") != in_a  # clone a is unchanged: its fingerprint as computed above
 
 
 def _replace_by_fifo(path: Path) -> None:
