@@ -60,9 +60,9 @@ def toy(tmp_path):
 
 
 def test_toy_pipeline_through_sweep_regress_and_report(robot, tmp_path, toy, monkeypatch):
-    # The report's animation (the reference robot through the cycle; no pipeline's rows in it) in a frame every
-    # 250 samples instead of 20: 4 frames of the 0.5 s cycle, not 27 (~5 s of the report's ~15 s). The full animation is drawn by
-    # tests/report (test_figures.py and the session's report).
+    # The report's animation (the reference robot through the cycle; no pipeline's rows in it) in a frame
+    # every 250 samples instead of 20: 4 frames of the 0.5 s cycle, not 27 (~5 s of the report's ~15 s). The
+    # full animation is drawn by tests/report (test_figures.py and the session's report).
     from study.report.figures import anim_cycle
     monkeypatch.setattr(anim_cycle, "STRIDE", 250)
     choices = [PipelineChoice.parse(c) for c in ("loop-closure", "simplified", "toy", "toy:offset=small")]
