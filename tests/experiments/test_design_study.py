@@ -21,8 +21,7 @@ from study.delta.library import load
 from study.delta.trajectory import PathSpec
 from study.errors import ParameterError, StudyError, VariantError
 from study.experiments import control, sizing
-from study.experiments.design_study import (MASSES_OFF, MASSES_RIGHT, DesignData, DesignOptions, error_ranges,
-                                            write_design)
+from study.experiments.design_study import MASSES_OFF, MASSES_RIGHT, DesignData, DesignOptions, error_ranges
 from study.paths import ResultsDir
 
 #: The paper's path (0.8 m/s along a line for 0.25 s): its gentle arm jerk makes the exact loop's hold error

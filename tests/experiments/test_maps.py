@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from study.delta.kinematics import arm_rates, inverse_kinematics
-from study.experiments.maps import (DEVIATION_VARIANT, MapOptions, compute_maps, jacobian_measures, maps_dir,
+from study.experiments.maps import (DEVIATION_VARIANT, MapOptions, jacobian_measures, maps_dir,
                         working_height)
 from study.pipelines import run_pipeline
 from study.delta.library import load

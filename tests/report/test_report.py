@@ -8,7 +8,6 @@ import shutil
 import numpy as np
 
 import pandas as pd
-import pytest
 
 from study.cli import main
 from study.io import read_metrics, write_csv
