@@ -31,5 +31,13 @@ def small_results(robot, tmp_path_factory):
 @pytest.fixture(scope="session")
 def study_report(small_results, tmp_path_factory):
     """The report written from ``small_results`` (``write_report``: its figures are most of its ~15 s), once.
-    Read-only: a test that writes into a report folder works on a copy."""
-    return write_report(small_results, tmp_path_factory.mktemp("small-report") / "report").parent
+    Read-only: a test that writes into a report folder works on a copy.
+
+    Its animation (the reference robot through the cycle: no claim or table reads it, and only its own caption
+    quotes its frame count, which no test here checks) is drawn in a frame every 250 samples instead of 20 (4
+    frames of the 0.5 s cycle, not 27: ~3 s); test_figures.py draws and checks the full one."""
+    from study.report.figures import anim_cycle
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(anim_cycle, "STRIDE", 250)
+        return write_report(small_results, tmp_path_factory.mktemp("small-report") / "report").parent
