@@ -10,6 +10,7 @@ import importlib
 import itertools
 import json
 import re
+import shutil
 
 import matplotlib
 import matplotlib.colors
@@ -22,11 +23,10 @@ from study.experiments.bench import bench
 from study.experiments.cases import PipelineChoice, build_cases, line_paths
 from study.experiments.design import STUDY_CHOICES, TORQUE_CHOICES
 from study.experiments.forward_study import write_forward_study
-from study.experiments.maps import MapOptions, compute_maps
+from study.experiments.maps import MapOptions, maps_dir
 from study.experiments.paper_path import CYCLE_CHOICES, PAPER_PATH_CHOICES, write_paper_data
 from study.experiments.sweep import sweep
 from study.io import write_csv
-from study.delta.library import load
 from study.delta.trajectory import PathSpec
 from study.paths import ResultsDir
 from study.pipelines import get_spec, pipeline_names
@@ -46,9 +46,10 @@ TINY_MAPS = MapOptions(points=9, deviation_points=3, prepass_points=61, height_p
 MAX_CAPTION_WORDS = 60
 
 
-def build_small_results(robot, results):
-    """Every input of every figure, small: sweep, paper path and cycle, maps, dt convergence, a bench and the
-    forward study."""
+def build_small_results(robot, results, design, maps):
+    """Every input of every figure, small: sweep, paper path and cycle, maps (copied from the results folder
+    ``maps``, on TINY_MAPS), dt convergence, a bench, the design study (copied from the results folder ``design``)
+    and the forward study."""
     parse = PipelineChoice.parse
     cases = build_cases([parse(c) for c in SWEEP_CHOICES], line_paths([30.0, 45.0], [20.0, 45.0], duration=0.03))
     cases += build_cases([parse(c) for c in TORQUE_SMALL],
@@ -57,7 +58,7 @@ def build_small_results(robot, results):
                          ("",), (0.0, 2.0))
     sweep(cases, robot, results / "sweep", progress=False)
     write_paper_data(robot, results / "paper", choices=PAPER_SMALL, cycle_choices=CYCLE_SMALL)
-    compute_maps(load("d3s800"), "d3s800", results, TINY_MAPS)
+    shutil.copytree(maps_dir(maps, "d3s800").root, maps_dir(results, "d3s800").root)  # the session's tiny maps
     table = convergence_step.convergence(robot, choices=("simplified:position=integrate,solver=lu",),
                                          dts=(5e-3, 2.5e-3))
     folder = ResultsDir(results).convergence
@@ -68,11 +69,9 @@ def build_small_results(robot, results):
     from study.experiments.bench_growth import sample_growth  # Figure 19: the growth of two cheap pipelines
     timing["growth"] = {"samples": sample_growth(robot, ["loop-closure", "lumped-mass"], dts=(1e-3, 5e-4), rounds=1)}
     ResultsDir(results).bench.write_text(json.dumps(timing))
-    # the design study (Figures 15 and 16) on one robot, one factor, one payload, three controller models
-    from study.experiments.design_study import DesignOptions, write_design
-    write_design(ResultsDir(results).design.root, DesignOptions(
-        robots=("d3s800",), factors=(2.0,), payload_fractions=(1.0,),
-        tracking_models=("reference", "simplified:rod_mass=ignored", "none"), path=PathSpec()))
+    # the design study (Figures 15 and 16) on one robot, one factor, one payload, three controller models, both
+    # plants: the session's small design study (tests/conftest.py), which test_design_study.py checks
+    shutil.copytree(ResultsDir(design).design.root, ResultsDir(results).design.root)
     # the forward study on a 0.03 s line, two cheap engines, a short swing, one timing round
     write_forward_study(robot, ResultsDir(results).forward.root,
                         path=PathSpec(kind="line", law="cycloidal", distance=0.01, duration=0.03),
@@ -82,9 +81,12 @@ def build_small_results(robot, results):
 
 
 @pytest.fixture(scope="module")
-def drawn(robot, tmp_path_factory):
-    """Every figure module on the small results: its data, and its matplotlib figure (kept open)."""
-    results = build_small_results(robot, tmp_path_factory.mktemp("results"))
+def drawn(robot, tmp_path_factory, design_results, tiny_maps_results):
+    """Every figure module on the small results: its data, and its matplotlib figure (kept open). The design
+    study and the maps are the session's (tests/conftest.py)."""
+    assert tiny_maps_results[2] == TINY_MAPS
+    results = build_small_results(robot, tmp_path_factory.mktemp("results"), design_results[0],
+                                  tiny_maps_results[0])
     out = tmp_path_factory.mktemp("figures")
     figures, close = {}, plt.close
     made = {}
@@ -137,7 +139,9 @@ def test_every_figure_is_drawn(drawn):
 @pytest.mark.parametrize("name", [f for f in FIGURES if f != "anim_cycle"])
 def test_legend_outside_the_data_and_no_title_collides(drawn, name):
     fig = drawn[1][name]
-    fig.canvas.draw()
+    # the layout of a full draw (constrained layout, tick labels, title positions) without rasterizing it:
+    # the boxes compared below are the same, at a fraction of canvas.draw()'s cost
+    fig.draw_without_rendering()
     renderer = fig.canvas.get_renderer()
     axes = [ax for ax in fig.axes if ax.get_visible()]
     for legend in _legends(fig):
