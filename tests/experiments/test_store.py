@@ -34,6 +34,15 @@ def stored(robot, tmp_path_factory):
     return root, tables
 
 
+def _copy(store: StoreDir, to) -> StoreDir:
+    """A copy of ``store``'s files at ``to`` (the module's store stays as the sweep wrote it)."""
+    copy = StoreDir(to)
+    copy.root.mkdir()
+    for p in (*store.tables, store.manifest):
+        (copy.root / p.name).write_bytes(p.read_bytes())
+    return copy
+
+
 def _tamper(store: StoreDir, pipeline: str, metric: str, by: float) -> None:
     """Edit the stored metric of every case of ``pipeline`` and re-seal the manifest (a store someone edited
     on purpose, or one made by other code under the same keys: only a recomputation can tell)."""
@@ -62,10 +71,7 @@ def test_cases_from_the_store_give_the_same_tables_byte_for_byte(robot, stored):
 
 def test_a_store_that_disagrees_with_the_code_fails_the_sweep_in_one_line(robot, stored, tmp_path):
     root, _ = stored
-    store = StoreDir(tmp_path / "store")
-    store.root.mkdir()
-    for p in (*StoreDir(root / "store").tables, StoreDir(root / "store").manifest):
-        (store.root / p.name).write_bytes(p.read_bytes())
+    store = _copy(StoreDir(root / "store"), tmp_path / "store")
     # 1e-6 rad/s on an exact pipeline whose declared tolerance is 1e-9: a change of numerics
     _tamper(store, "simplified", "max_abs_omega_error", 1e-6)
     with pytest.raises(StudyError) as err:
@@ -77,10 +83,7 @@ def test_a_store_that_disagrees_with_the_code_fails_the_sweep_in_one_line(robot,
 
 def test_a_store_that_does_not_verify_is_not_used_and_is_rewritten(robot, stored, tmp_path, capsys):
     root, tables = stored
-    store = StoreDir(tmp_path / "store")
-    store.root.mkdir()
-    for p in (*StoreDir(root / "store").tables, StoreDir(root / "store").manifest):
-        (store.root / p.name).write_bytes(p.read_bytes())
+    store = _copy(StoreDir(root / "store"), tmp_path / "store")
     with store.metrics.open("a") as fh:  # an edit the manifest does not vouch for
         fh.write("x\n")
     result = sweep(cases(), robot, tmp_path / "out", progress=False, store=store.root)
@@ -94,10 +97,7 @@ def test_a_store_that_does_not_verify_is_not_used_and_is_rewritten(robot, stored
 
 def test_a_case_whose_code_changed_is_computed_not_taken(robot, stored, tmp_path, monkeypatch):
     root, _ = stored
-    store = StoreDir(tmp_path / "store")
-    store.root.mkdir()
-    for p in (*StoreDir(root / "store").tables, StoreDir(root / "store").manifest):
-        (store.root / p.name).write_bytes(p.read_bytes())
+    store = _copy(StoreDir(root / "store"), tmp_path / "store")
     real = sw.code_fingerprint
     # the loop closure's code "changed": its cases get other keys; the simplified and typical ones do not
     monkeypatch.setattr(sw, "code_fingerprint", lambda name: real(name) + ("x" if name == "loop-closure" else ""))

@@ -4,11 +4,8 @@ of workers (one BLAS thread each, dying with their parent, ignoring Ctrl-C) or o
 from __future__ import annotations
 
 import concurrent.futures as cf
-import ctypes
 import json
-import multiprocessing
 import os
-import signal
 import sys
 import time
 from collections import OrderedDict
@@ -18,12 +15,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from study.blas import single_threaded_workers
 from study.delta.robot import Robot
 from study.errors import StudyError
 from study.experiments.cases import Case
 from study.experiments.compare import RUN_COLUMNS, compare, reference_run
 from study.experiments.metrics import METRIC_COLUMNS
+from study.experiments.workers import worker_pool
 
 
 #: Per-chain metric columns after the case's own columns (``Case.columns``) and ``chain``.
@@ -136,61 +133,13 @@ def run_cases(todo: list[tuple[str, Case]], robots: Mapping[str, Robot], jobs: i
         for key, case in todo:
             yield key, _run_case_for(case, robots)
         return
-    context = multiprocessing.get_context("spawn")  # engines are not fork-safe by documentation
-    # The environment must hold while the workers start, which happens on the first submit, not when the
-    # pool is made (a regression made every worker run two BLAS threads on two cores: azimuth cases 4 x
-    # slower): the whole life of the pool is inside it.
-    with single_threaded_workers():
-        pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_worker_init)
-        try:
-            futures = {pool.submit(_run_case_for, case, robots): key for key, case in todo}
-            for future in cf.as_completed(futures):
-                yield futures[future], future.result()
-        except BaseException:
-            # Ctrl-C, a kill of the generator, or an error: stop the workers now rather than after their cases.
-            # The processes are taken before shutdown(), which forgets them (it sets ``_processes`` to None:
-            # taken after it, the list was empty and the sweep went on for a minute, until the workers had
-            # finished their cases). There is no public API to stop them.
-            processes = list((getattr(pool, "_processes", None) or {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            _stop_workers(processes)
-            raise
-        pool.shutdown(wait=True)
-
-
-#: Seconds a terminated worker is given to exit before it is killed.
-WORKER_STOP_GRACE_S = 2.0
-
-
-def _stop_workers(processes) -> None:
-    """Terminate the workers (SIGTERM: they ignore only SIGINT), kill those still alive after
-    ``WORKER_STOP_GRACE_S``, and reap them all, so that none outlives the sweep that started it."""
-    for process in processes:
-        if process.is_alive():
-            process.terminate()
-    deadline = time.monotonic() + WORKER_STOP_GRACE_S
-    for process in processes:
-        process.join(max(0.0, deadline - time.monotonic()))
-        if process.is_alive():
-            process.kill()
-            process.join()
-
-
-#: Linux prctl option: the signal a process receives when its parent dies.
-_PR_SET_PDEATHSIG = 1
-
-
-def _worker_init() -> None:
-    """In each worker: ignore Ctrl-C (the parent reports it, once) and die with the parent (a ``kill -9``
-    of the sweep must not leave workers running)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if sys.platform.startswith("linux"):
-        try:
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-        except OSError:
-            pass
-        if os.getppid() == 1:  # the parent died before prctl took effect
-            os._exit(1)
+    # spawned, not forked: the engines are not fork-safe by documentation, and a sweep's parent has run them
+    # (a step's pool of ``workers`` forks where its parent has not). The worker pool stops its workers at once
+    # on Ctrl-C, a kill of this generator, or an error, rather than after their cases.
+    with worker_pool(jobs, "spawn") as pool:
+        futures = {pool.submit(_run_case_for, case, robots): key for key, case in todo}
+        for future in cf.as_completed(futures):
+            yield futures[future], future.result()
 
 
 #: Seconds to wait for a Dask scheduler before giving up with a one-line error.

@@ -44,18 +44,14 @@ def make(results: Path, out: Path) -> dict:
 def _paragraph(bench: dict) -> list[str]:
     """One paragraph of the bench's other sections (forward, control, memory), when they are there."""
     parts = []
-    forward = {k: v["cpu_s_per_simulated_s"] for k, v in bench.get("forward", {}).get("choices", {}).items()
-               if "cpu_s_per_simulated_s" in v}
-    if forward:
-        cheap, dear = min(forward, key=forward.get), max(forward, key=forward.get)
-        parts.append(f"forward dynamics costs {forward[cheap]:.2g} (`{cheap}`) to {forward[dear]:.2g} (`{dear}`) CPU s "
-                     "per simulated second at each engine's default step")
-    control = {k: v["cpu_s_per_simulated_s"] for k, v in bench.get("control", {}).get("cases", {}).items()
-               if "cpu_s_per_simulated_s" in v}
-    if control:
-        cheap, dear = min(control, key=control.get), max(control, key=control.get)
-        parts.append(f"the closed loop at 1 kHz {control[cheap]:.2g} (`{cheap}`) to {control[dear]:.2g} (`{dear}`) "
-                     "CPU s per simulated second")
+    for section, entries, what in (("forward", "choices", "forward dynamics costs {} CPU s per simulated second at "
+                                    "each engine's default step"),
+                                   ("control", "cases", "the closed loop at 1 kHz {} CPU s per simulated second")):
+        costs = {k: v["cpu_s_per_simulated_s"] for k, v in bench.get(section, {}).get(entries, {}).items()
+                 if "cpu_s_per_simulated_s" in v}
+        if costs:
+            cheap, dear = min(costs, key=costs.get), max(costs, key=costs.get)
+            parts.append(what.format(f"{costs[cheap]:.2g} (`{cheap}`) to {costs[dear]:.2g} (`{dear}`)"))
     memory = bench.get("memory", {})
     if "verdict" in memory:
         parts.append(f"in memory, {memory['verdict']}")
