@@ -500,7 +500,7 @@ def write_reproducibility(metrics: pd.DataFrame, report: Path) -> Path:
             decades = max([decades, *(t.decades for t in tolerances.values())])
     target = Path(report).with_name(Path(report).stem + ".reproducibility.json")
     with atomic_path(target) as tmp:
-        tmp.write_text(json.dumps({"chaotic_labels": sorted(set(labels), key=len, reverse=True),
+        tmp.write_text(json.dumps({"chaotic_labels": sorted(set(labels), key=lambda s: (-len(s), s)),
                                    "decades": decades,
                                    "why": "numbers of computations their pipeline's spec declares chaotic "
                                           "reproduce only in order of magnitude (delta-study stale)"}, indent=2) + "\n")
