@@ -9,7 +9,7 @@ JOBS   ?= 2
 # The tests solve small systems: one BLAS thread each (two made the suite 96 s instead of 53 s on 2 cores).
 ONE_THREAD := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-.PHONY: setup setup-test test property run bench sweep store maps report report-check html html-check regress baseline clean
+.PHONY: setup setup-test compile test property run bench sweep store maps report report-check html html-check regress baseline clean
 
 setup: $(STAMP)
 setup-test: $(TEST_STAMP)
@@ -29,35 +29,49 @@ $(TEST_STAMP): pyproject.toml
 	$(PIP) -e '.[test,dask,docs]'
 	touch $(STAMP) $(TEST_STAMP)
 
-test: setup-test
+# The numba kernels compiled once, their groups side by side (study.experiments.warm: a fresh clone's
+# workers each compiled them anew, ~45 s apiece), before every target that runs them; numba caches them
+# beside their modules, keyed by their source, and the stamp follows the same files.
+KERNELS  := study/pipelines/simplified/compiled.py study/pipelines/simplified/forward.py study/delta/forward.py
+COMPILED := $(VENV)/.compiled-stamp
+compile: $(COMPILED)
+$(COMPILED): $(STAMP) $(KERNELS)
+	$(CLI) compile --jobs $(JOBS)
+	touch $@
+
+test: setup-test compile
 	$(ONE_THREAD) $(BIN)/python -m pytest -q
 
 # The long property run (hypothesis profile 'long'): random geometries and paths, every exact pipeline.
-property: setup-test
+property: setup-test compile
 	$(ONE_THREAD) $(BIN)/python -m pytest -q tests/pipelines/test_properties.py --hypothesis-profile=long
 
 # The paper's path through every pipeline: a per-chain table against the loop closure.
 run: setup
 	$(CLI) table
 
-bench: setup
+bench: setup compile
 	$(CLI) bench --out results/bench.json
 
 # The default study grid (cached: a rerun with the same inputs does no work). Cases the committed case
 # store (results/store, keyed by inputs and code) holds are taken from it, STORE_CHECK of them (at least
 # one per pipeline and variant) recomputed and compared first; the store is rewritten with the grid's cases
-# (commit it with the report). `make store` recomputes every case and rewrites the store deliberately.
+# (commit it with the report). The report's other computing steps (maps, paper, convergence, design,
+# forward) take their files from results/store/steps when the code and inputs they were computed by are
+# this checkout's (study.experiments.step_store), else compute them and store them there. `make store`
+# recomputes every case and step and rewrites the store deliberately (REFRESH=1 does it for one target).
 STORE       := results/store
 STORE_CHECK ?= 0.05
-sweep: setup
-	$(CLI) sweep --preset report --jobs $(JOBS) --store $(STORE) --store-check $(STORE_CHECK)
+STEP_STORE   = --store $(STORE) $(if $(REFRESH),--refresh-store)
+sweep: setup compile
+	$(CLI) sweep --preset report --jobs $(JOBS) --store $(STORE) $(if $(REFRESH),--refresh-store,--store-check $(STORE_CHECK))
 
-store: setup
-	$(CLI) sweep --preset report --jobs $(JOBS) --store $(STORE) --refresh-store
+store: setup compile
+	$(MAKE) report REFRESH=1
 
 # The workspace maps of the D3S-800 and the RL5-1450 (results/maps/).
-maps: setup
-	$(CLI) maps --robot d3s800 --robot rl5_1450 --jobs $(JOBS)
+maps: setup compile
+	$(CLI) maps --robot d3s800 --robot rl5_1450 --jobs $(JOBS) $(STEP_STORE)
 
 # The whole study: sweep, paper-path data, maps, dt convergence, one bench run, figures, report, HTML page.
 # Steps that are one process each and write folders of their own run two at a time (two cores; Ctrl-C or
@@ -73,9 +87,9 @@ report: export DELTA_STUDY_TIMING = $(CURDIR)/results/timing
 # step stays in one process: run in a worker, its rank-deficient choices' results moved by rounding (the
 # 3-1-3 angles' condition estimates, the azimuth FLARM's non-finite samples).
 report: sweep maps
-	$(CLI) paper & $(BESIDE) $(CLI) convergence; $(BOTH_DONE)
+	$(CLI) paper $(STEP_STORE) & $(BESIDE) $(CLI) convergence $(STEP_STORE); $(BOTH_DONE)
 	$(CLI) bench --no-cold-compile --out results/bench.json
-	$(CLI) design --jobs $(JOBS) & $(BESIDE) $(CLI) forward; $(BOTH_DONE)
+	$(CLI) design --jobs $(JOBS) $(STEP_STORE) & $(BESIDE) $(CLI) forward $(STEP_STORE); $(BOTH_DONE)
 	$(CLI) report --jobs $(JOBS)
 	$(CLI) html
 
@@ -93,15 +107,15 @@ html-check: setup-test
 	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
 	$(BIN)/python -m pytest -q tests/report/test_html.py
 
-regress: setup
+regress: setup compile
 	$(CLI) regress --jobs $(JOBS)
 
 # Rewrite the committed baseline deliberately: make baseline REASON="why"
-baseline: setup
+baseline: setup compile
 	@test -n "$(REASON)" || { echo "error: say why: make baseline REASON='...'" >&2; exit 2; }
 	$(CLI) baseline --jobs $(JOBS) --reason "$(REASON)"
 
 clean:
-	rm -rf results/sweep results/paper results/maps results/convergence results/design results/forward results/regress results/timing \
+	rm -rf $(COMPILED) results/sweep results/paper results/maps results/convergence results/design results/forward results/regress results/timing \
 		results/regress-* results/bench.json report/figures/*.svg report/index.html .pytest_cache
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,5 +1,5 @@
 """The command-line face of the study: ``delta-study run | describe | pipelines | bench | table | sweep | paper
-| convergence | forward | report | html | stale | regress | baseline | control | size | design``.
+| convergence | forward | report | html | stale | regress | baseline | control | size | design | compile``.
 
 Degrees exist only here (plan and elevation angles); everything handed to the package is SI. Every
 error is one line on stderr (``error: ...``) and a non-zero exit; output files are written atomically.
@@ -128,12 +128,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("pipelines", help="list the pipelines, their variants, quantities and stated accuracy")
     sub.add_parser("robots", help="the robots of models/: home position and workspace extent")
+    comp = sub.add_parser("compile", help="compile the study's numba kernels once (cached beside their modules)")
+    comp.add_argument("--jobs", type=int, default=1, help="groups of kernels compiled side by side")
 
     maps = sub.add_parser("maps", help="workspace, conditioning and deviation maps of robots (results/maps/)")
     maps.add_argument("--robot", action="append", default=None, metavar="NAME", help="robot name(s) from models/")
     maps.add_argument("--out", default=None, help="results folder (default results/)")
     maps.add_argument("--jobs", type=int, default=1)
     maps.add_argument("--no-deviation", action="store_true", help="skip the deviation map (the slow part)")
+    _add_store_args(maps)
 
     bench = sub.add_parser("bench", help="median microseconds per sample of each pipeline, in one run")
     bench.add_argument("--pipeline", action="append", default=None)
@@ -180,15 +183,18 @@ def build_parser() -> argparse.ArgumentParser:
     paper = sub.add_parser("paper", help="the paper's path through every study choice, with figure data")
     paper.add_argument("--out", default=None, help="default results/paper")
     paper.add_argument("--robot", default=None)
+    _add_store_args(paper)
 
     conv = sub.add_parser("convergence", help="error against dt on the paper's path")
     conv.add_argument("--out", default=None, help="default results/convergence")
     conv.add_argument("--robot", default=None)
+    _add_store_args(conv)
 
     fwd = sub.add_parser("forward", help="forward dynamics of every engine: the open-loop cycle, error against "
-                                         "the step, free-swing energy drift, cost (results/forward/)")
+                                         "the step, free-swing energy drift (results/forward/)")
     fwd.add_argument("--out", default=None, help="default results/forward")
     fwd.add_argument("--robot", default=None)
+    _add_store_args(fwd)
 
     report = sub.add_parser("report", help="figures and report/report.md from results/")
     report.add_argument("--results", default=None)
@@ -245,7 +251,35 @@ def build_parser() -> argparse.ArgumentParser:
     design.add_argument("--tracking-model", action="append", default=None, metavar="NAME[:KEY=VALUE]",
                         help="controller model(s) of the tracking table (default: every one of the study)")
     design.add_argument("--jobs", type=int, default=1, help="worker processes (the tables do not depend on it)")
+    _add_store_args(design)
     return parser
+
+
+def _add_store_args(p: argparse.ArgumentParser) -> None:
+    """The step store's flags (study.experiments.step_store) of a computing step of the report."""
+    p.add_argument("--store", default=None, metavar="DIR",
+                   help="a store (make report: results/store): take the step's files from DIR/steps when they "
+                        "were computed by this code on these inputs, else compute them and keep them there")
+    p.add_argument("--refresh-store", action="store_true", help="compute the step anew and rewrite its stored copy")
+
+
+def _step_store(args):
+    """The step store of ``--store`` (None without it); ``--refresh-store`` needs one."""
+    from study.experiments.step_store import StepStore
+
+    if args.store is None:
+        if args.refresh_store:
+            raise StudyError("--refresh-store needs --store DIR")
+        return None
+    return StepStore(Path(args.store) / "steps")
+
+
+def _taken(step: str, note) -> str:
+    """The words a command prints after its output folder: computed here, or taken from the store."""
+    if note is None:
+        return ""
+    computed = note.get("computed") or {}
+    return f" (taken from the step store {note['taken_from']}: computed {computed.get('date', '?')} by this code)"
 
 
 def _floats(flag: str, text: str) -> tuple[float, ...]:
@@ -268,13 +302,30 @@ def cmd_design(args) -> int:
         given["tracking_models"] = tuple(args.tracking_model)
     if args.jobs < 1:
         raise StudyError(f"--jobs must be at least 1, got {args.jobs}")
+    import pandas as pd
+
+    from study.experiments.step_store import run_step
+
     folder = DesignDir(args.out) if args.out else ResultsDir().design
-    result = write_design(folder.root, DesignOptions(**given), jobs=args.jobs)
-    cpu = result.cpu_seconds
-    print(f"design: sizing {len(result.sizing)} rows, mass sweep {len(result.sensitivity)}, tracking "
-          f"{len(result.tracking)} -> {folder.root} ({sum(cpu.values()):.1f} s CPU: "
-          + ", ".join(f"{k} {v:.1f}" for k, v in cpu.items()) + ")")
-    not_ok = result.tracking[result.tracking["status"] != "ok"]
+    options = DesignOptions(**given)
+    done = {}
+
+    def compute(out):
+        done["result"] = write_design(out, options, jobs=args.jobs)
+        return out
+
+    note = run_step(_step_store(args), "design", options.choices(), folder.root, compute, refresh=args.refresh_store)
+    if note is None:
+        result = done["result"]
+        cpu = result.cpu_seconds
+        tracking = result.tracking
+        print(f"design: sizing {len(result.sizing)} rows, mass sweep {len(result.sensitivity)}, tracking "
+              f"{len(tracking)} -> {folder.root} ({sum(cpu.values()):.1f} s CPU: "
+              + ", ".join(f"{k} {v:.1f}" for k, v in cpu.items()) + ")")
+    else:
+        tracking = pd.read_csv(folder.tracking, keep_default_na=False, na_values=[""])
+        print(f"design -> {folder.root}{_taken('design', note)}")
+    not_ok = tracking[tracking["status"] != "ok"]
     for row in not_ok.itertuples():
         print(f"warning: design: {row.plant} / {row.model} / masses {row.masses}: {row.status}: {row.message}",
               file=sys.stderr)
@@ -524,10 +575,19 @@ def cmd_robots(args) -> int:
     return 0
 
 
+def cmd_compile(args) -> int:
+    from study.experiments.warm import compile_kernels
+
+    seconds = compile_kernels(args.jobs)
+    print("compiled kernels: " + ", ".join(f"{group} {s:.1f} s" for group, s in seconds.items()))
+    return 0
+
+
 def cmd_maps(args) -> int:
     from study.experiments.maps import compute_maps
     from study.experiments.workers import worker_pool
-    from study.paths import RESULTS
+    from study.experiments.step_store import run_step
+    from study.paths import RESULTS, maps_dir
     from study.delta.library import load, robot_names
 
     if args.jobs < 1:
@@ -536,11 +596,29 @@ def cmd_maps(args) -> int:
     for name in names:
         if name not in robot_names():
             raise StudyError(f"--robot {name!r} is not a robot of models/; known: {', '.join(robot_names())}")
+    store, results = _step_store(args), Path(args.out or RESULTS)
     with worker_pool(args.jobs) as pool:  # one pool for every robot: its workers start once
         for name in names:
-            run = compute_maps(load(name), name, args.out or RESULTS, deviation=not args.no_deviation,
-                               jobs=args.jobs, pool=pool)
-            print(f"maps of {name} -> {run.folder.root} (working height {run.working_height:.4f} m; "
+            robot, runs = load(name), []
+
+            folder = maps_dir(results, name).root
+
+            def compute(out, robot=robot, name=name, runs=runs, folder=folder):
+                # compute_maps writes ROOT/maps/NAME: ROOT is the results folder, or (when the step store
+                # computes it in a temporary folder OUT) OUT itself; the folder written is returned
+                root = results if out == folder else out
+                runs.append(compute_maps(robot, name, root, deviation=not args.no_deviation, jobs=args.jobs,
+                                         pool=pool))
+                return runs[-1].folder.root
+
+            note = run_step(store, f"maps/{name}", {"robot": robot.to_dict(), "name": name,
+                                                    "deviation": not args.no_deviation}, folder, compute,
+                            refresh=args.refresh_store)
+            if note is not None:
+                print(f"maps of {name} -> {folder}{_taken('maps', note)}")
+                continue
+            run = runs[-1]
+            print(f"maps of {name} -> {folder} (working height {run.working_height:.4f} m; "
                   + ", ".join(f"{k} {v:.1f} s" for k, v in run.seconds.items()) + ")")
     return 0
 
@@ -642,8 +720,12 @@ def cmd_paper(args) -> int:
     from study.delta.library import load as load_robot
     from study.paths import ResultsDir
 
-    out = write_paper_data(load_robot(args.robot), args.out or ResultsDir().paper.root)
-    print(f"paper path: every study choice -> {out}")
+    from study.experiments.step_store import run_step
+
+    robot, out = load_robot(args.robot), Path(args.out or ResultsDir().paper.root)
+    note = run_step(_step_store(args), "paper", {"robot": robot.to_dict()}, out,
+                    lambda folder: write_paper_data(robot, folder), refresh=args.refresh_store)
+    print(f"paper path: every study choice -> {out}{_taken('paper', note)}")
     return 0
 
 
@@ -652,9 +734,18 @@ def cmd_convergence(args) -> int:
     from study.delta.library import load as load_robot
     from study.paths import ConvergenceDir, ResultsDir
 
+    from study.experiments.step_store import run_step
+
     folder = ConvergenceDir(args.out) if args.out else ResultsDir().convergence
-    write_convergence(load_robot(args.robot), folder.root)
-    print(f"convergence in dt -> {folder.table}")
+    robot = load_robot(args.robot)
+
+    def compute(out):
+        write_convergence(robot, out)
+        return out
+
+    note = run_step(_step_store(args), "convergence", {"robot": robot.to_dict()}, folder.root, compute,
+                    refresh=args.refresh_store)
+    print(f"convergence in dt -> {folder.table}{_taken('convergence', note)}")
     return 0
 
 
@@ -663,9 +754,13 @@ def cmd_forward(args) -> int:
     from study.experiments.forward_study import write_forward_study
     from study.paths import ForwardDir, ResultsDir
 
+    from study.experiments.step_store import run_step
+
     folder = ForwardDir(args.out) if args.out else ResultsDir().forward
-    write_forward_study(load_robot(args.robot), folder.root)
-    print(f"forward dynamics -> {folder.root}")
+    robot = load_robot(args.robot)
+    note = run_step(_step_store(args), "forward", {"robot": robot.to_dict()}, folder.root,
+                    lambda out: write_forward_study(robot, out).root, refresh=args.refresh_store)
+    print(f"forward dynamics -> {folder.root}{_taken('forward', note)}")
     return 0
 
 
@@ -709,6 +804,7 @@ def cmd_report(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "describe": cmd_describe, "pipelines": cmd_pipelines, "robots": cmd_robots,
+            "compile": cmd_compile,
             "simulate": cmd_simulate, "maps": cmd_maps, "bench": cmd_bench,
             "table": cmd_table, "sweep": cmd_sweep, "paper": cmd_paper, "convergence": cmd_convergence,
             "forward": cmd_forward,

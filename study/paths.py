@@ -97,7 +97,6 @@ class ForwardDir(_Folder):
     cycle = property(lambda self: self.root / "cycle.csv")
     convergence = property(lambda self: self.root / "convergence.csv")
     energy = property(lambda self: self.root / "energy.csv")
-    cost = property(lambda self: self.root / "cost.csv")
     manifest = property(lambda self: self.root / "manifest.json")
 
 

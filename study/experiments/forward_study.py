@@ -1,6 +1,6 @@
 """``delta-study forward``: the forward-dynamics study, every engine driven by torques (results/forward/).
 
-Four measurements, each of every forward choice of the study (``design.FORWARD_CHOICES`` with
+Three measurements (and a timing kept elsewhere), each of every forward choice of the study (``design.FORWARD_CHOICES`` with
 ``mode=forward``; a choice whose pipeline is not installed or not registered is left out):
 
 - **the open-loop cycle** (``cycle_samples.csv``, ``cycle.csv``): the pick-and-place cycle
@@ -22,10 +22,9 @@ Four measurements, each of every forward choice of the study (``design.FORWARD_C
   at the platform of the forward kinematics of theta): it measures the engine's motion with the
   reference's energy function, so a model whose masses differ (MuJoCo's bodies, Exudyn's rods as bodies)
   shows its difference as drift too.
-- **the cost** (``cost.csv``): timings, not results: CPU seconds of the integration per simulated second
-  at the default step, estimate off (two run lengths differenced, so the set-up cancels; ``cost``), median
-  and interquartile range over ``COST_REPEATS``, BLAS on one thread (as ``delta-study bench``). CPU time,
-  not wall time: on a shared machine the wall time of the same run doubled under load, its CPU time did not.
+- **the cost** is not here: it is a timing, measured in every bench run (``cost``, called by
+  ``study.experiments.bench_growth.forward_cost``), so that these tables hold results only and a stored
+  copy of them (``study.experiments.step_store``) never carries another machine's timings.
 """
 
 from __future__ import annotations
@@ -295,8 +294,7 @@ def cost(robot: Robot, choices, repeats: int = COST_REPEATS, seconds=COST_SECOND
 
 
 def write_forward_study(robot: Robot, out_dir: str | Path, path: PathSpec = CYCLE_PATH, steps=None,
-                        swing_seconds: float = FREE_SWING_SECONDS, cost_repeats: int = COST_REPEATS,
-                        choices=FORWARD_CHOICES) -> ForwardDir:
+                        swing_seconds: float = FREE_SWING_SECONDS, choices=FORWARD_CHOICES) -> ForwardDir:
     """Every table of the forward study into ``out_dir`` (all or none: renamed into place together)."""
     folder = ForwardDir(Path(out_dir))
     chosen = forward_choices(choices)
@@ -306,23 +304,18 @@ def write_forward_study(robot: Robot, out_dir: str | Path, path: PathSpec = CYCL
     samples, cycle = cycle_runs(robot, chosen, path)
     convergence = step_convergence(robot, chosen, path, steps)
     energy = free_swing(robot, chosen, swing_seconds)
-    timings = cost(robot, chosen, cost_repeats)
     manifest = {"kind": "forward-dynamics", "choices": [str(c) for c in chosen],
                 "cycle_path": {k: getattr(path, k) for k in ("kind", "law", "plan", "duration", "dt")},
                 "steps": {k: list(v) for k, v in (FORWARD_STEPS if steps is None else steps).items()},
                 "free_swing_seconds": swing_seconds, "targets": TARGETS,
                 "energy_note": "E = T + U of the reference's mass model evaluated on each engine's theta, omega",
-                "cost_note": f"timings: CPU seconds of the integration per simulated second at the default step, "
-                             f"estimate off, runs of {COST_SECONDS[0]} and {COST_SECONDS[1]} s differenced, median of "
-                             f"{cost_repeats}, BLAS one thread",
                 "cpu_seconds": time.process_time() - start, "robot": robot.to_dict(),
                 "provenance": provenance(study_packages())}
-    with atomic_paths(folder.cycle_samples, folder.cycle, folder.convergence, folder.energy, folder.cost,
-                      folder.manifest) as (a, b, c, d, e, f):
+    with atomic_paths(folder.cycle_samples, folder.cycle, folder.convergence, folder.energy,
+                      folder.manifest) as (a, b, c, d, f):
         dump_csv(samples, a)
         dump_csv(cycle, b)
         dump_csv(convergence, c)
         dump_csv(energy, d)
-        dump_csv(timings, e)
         dump_json(manifest, f)
     return folder

@@ -6,13 +6,16 @@ run, the table per engine, the two figures, and for an engine that misses its ac
 the measurements). Every number is read from the tables the forward study wrote; nothing is computed
 here but maxima and ratios of them. Both return no lines when the study's tables are missing.
 
-The cost is a timing (CPU time of the integration per simulated second, this machine): it is printed in
-its own table whose every row says ``seconds``, so that the report check (``stale``), which skips lines
+The cost is a timing (CPU time of the integration per simulated second, this machine), read from the bench
+run of this report (``results/bench.json``, its ``forward`` section), not from the forward study's tables
+(those may be taken from the step store, computed elsewhere): it is printed in its own table whose every
+row says ``seconds``, so that the report check (``stale``), which skips lines
 quoting a time, never compares it, while every accuracy number of the main table stays checked.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -34,7 +37,20 @@ FIGURE_NAMES = ("fig17_forward_cycle", "fig18_forward_convergence")
 def _tables(results: Path):
     folder = ResultsDir(Path(results)).forward
     read = lambda p: pd.read_csv(p, keep_default_na=False, na_values=[""])  # noqa: E731
-    return read(folder.cycle), read(folder.convergence), read(folder.energy), read(folder.cost)
+    return read(folder.cycle), read(folder.convergence), read(folder.energy)
+
+
+def _bench_cost(results: Path) -> tuple[list[dict], int | None]:
+    """The bench's forward timings (``results/bench.json``: ``forward.choices``), one dict per choice that
+    was timed, and the bench's rounds; no rows when the bench did not run or skipped the part."""
+    path = ResultsDir(Path(results)).bench
+    try:
+        choices = json.loads(path.read_text()).get("forward", {}).get("choices", {})
+    except (OSError, ValueError, AttributeError):
+        return [], None
+    rows = [{"choice": c, **v} for c, v in choices.items()
+            if isinstance(v, dict) and math.isfinite(v.get("cpu_s_per_simulated_s", math.nan))]
+    return rows, max((int(r["rounds"]) for r in rows), default=None)
 
 
 def _label(pipeline: str) -> str:
@@ -55,7 +71,7 @@ def _within(row) -> bool:
 def answer(results: Path) -> list[str]:
     """One line: which engines reproduce the cycle open loop within their figure, with the numbers."""
     try:
-        cycle, _, _, _ = _tables(results)
+        cycle, _, _ = _tables(results)
     except FileNotFoundError:
         return []
     good = [r for r in cycle.itertuples() if _within(r)]
@@ -89,7 +105,7 @@ def _why_missed(row, convergence: pd.DataFrame) -> str:
 def section(results: Path, figures: dict) -> list[str]:
     """The ``### Forward dynamics`` subsection (markdown lines)."""
     try:
-        cycle, convergence, energy, cost = _tables(results)
+        cycle, convergence, energy = _tables(results)
     except FileNotFoundError as exc:
         return ["### Forward dynamics", "", f"Not run: its input is missing ({exc.filename}); run "
                 "`delta-study forward`.", ""]
@@ -156,13 +172,15 @@ def section(results: Path, figures: dict) -> list[str]:
                   f"its default step; its error falls at order {linear.order.iloc[0]:.2f} in the spacing of the "
                   f"torque's samples) {verdict} ("
                   + "; ".join(pairs) + ").", ""]
-    if len(cost):
-        lines += ["Cost (timings of this machine, not results: CPU seconds of the integration per simulated "
-                  "second at the default step without the estimate, the set-up cancelled by differencing two run "
-                  f"lengths, median of {int(cost.repeats.max())} with the interquartile range; a run with its "
-                  "status adds its step-halving run, half as much again):", "",
+    cost, rounds = _bench_cost(results)
+    if cost:
+        lines += ["Cost (timings of this machine, not results, from this report's bench run `results/bench.json`: "
+                  "CPU seconds of the integration per simulated second at the default step without the estimate, "
+                  f"the set-up cancelled by differencing two run lengths, median of {rounds} with the "
+                  "interquartile range; a run with its status adds its step-halving run, half as much again):", "",
                   "| engine | step (ms) | CPU per simulated second | interquartile range |", "|---|---|---|---|"]
-        lines += [f"| {_label(r.choice.partition(':')[0])} | {1e3 * r.step:g} | {r.cpu_s_per_simulated_s:.3g} seconds | "
-                  f"{r.iqr_low:.3g}-{r.iqr_high:.3g} seconds |" for r in cost.itertuples()]
+        lines += [f"| {_label(r['choice'].partition(':')[0])} | {1e3 * r['step_s']:g} | "
+                  f"{r['cpu_s_per_simulated_s']:.3g} seconds | {r['quartiles_s'][0]:.3g}-{r['quartiles_s'][1]:.3g} "
+                  "seconds |" for r in cost]
         lines += [""]
     return lines

@@ -26,6 +26,7 @@ import pandas as pd
 from study.delta.library import resolve
 from study.experiments.cases import N_CHAINS, PipelineChoice
 from study.experiments.design import STATED_MODEL, TABLE1_CHOICES, TYPICAL, TYPICAL_RAW
+from study.experiments.step_store import taken_note
 from study.io import VARIANT_PREFIX, atomic_path, read_metrics
 from study.paths import REPORT, RESULTS, ReportDir, ResultsDir
 from study.pipelines import get_spec, study_packages
@@ -447,22 +448,50 @@ def _store_line(manifest: dict) -> str:
 REPORT_STEPS = ("sweep", "maps", "paper", "convergence", "bench", "design", "forward")
 
 
+def _step_folders(results: Path, step: str) -> list[Path]:
+    """The output folders of a computing step that the step store may fill (none for the sweep, whose
+    cases say where they came from, and the bench, always measured)."""
+    r = ResultsDir(results)
+    if step == "maps":
+        return sorted(p for p in (r.root / "maps").glob("*") if p.is_dir())
+    return {"paper": [r.paper.root], "convergence": [r.convergence.root], "design": [r.design.root],
+            "forward": [r.forward.root]}.get(step, [])
+
+
+def _source(results: Path, step: str) -> str:
+    """Where a step's files came from: this run, or the step store (with when they were computed)."""
+    if step == "sweep":
+        return "case by case: the line above"
+    if step == "bench":
+        return "measured in this run"
+    taken = [(folder.name, taken_note(folder)) for folder in _step_folders(results, step)]
+    taken = [(name, note) for name, note in taken if note is not None]
+    if not taken:
+        return "computed in this run"
+    dates = sorted({str((note.get("computed") or {}).get("date", "?"))[:10] for _, note in taken})
+    what = f" ({', '.join(name for name, _ in taken)})" if step == "maps" else ""
+    return f"taken from the step store{what}: computed {', '.join(dates)} by this code"
+
+
 def _timing_lines(results: Path) -> list[str]:
     """What each step of this report cost (``results/timing``, written when ``make report`` ran them): wall
-    and CPU seconds, the workers' CPU included. A step run outside ``make report`` has no line."""
+    and CPU seconds, the workers' CPU included, and where its files came from. A step run outside
+    ``make report`` has no line."""
     rows = []
     for step in REPORT_STEPS:
         path = ResultsDir(results).timing / f"{step}.json"
         try:
             t = json.loads(path.read_text())
             rows.append({"step": step, "wall (s)": f"{float(t['wall_s']):.1f}", "CPU (s)": f"{float(t['cpu_s']):.1f}",
-                         "finished (UTC)": str(t.get("finished", ""))})
+                         "finished (UTC)": str(t.get("finished", "")), "its files": _source(results, step)})
         except (OSError, ValueError, KeyError, TypeError):
             continue
     if not rows:
         return []
     return ["", "Time to answer, this run (`results/timing/`: steps two at a time where `make report` runs them so; "
-            "the report and HTML steps come after this table):", "", _table(pd.DataFrame(rows))]
+            "the report and HTML steps come after this table; a step whose files are taken from the step store "
+            "`results/store/steps` (keyed by its inputs and by all of the study's code but the report's) "
+            "costs their verification only):", "", _table(pd.DataFrame(rows))]
 
 
 def _share(span: dict, finite: bool = False) -> str:

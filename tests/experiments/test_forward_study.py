@@ -35,7 +35,7 @@ STEPS = {"loop-closure": (5e-4, 2.5e-4), "mujoco": (5e-4, 2.5e-4)}
 def study(robot, tmp_path_factory):
     root = tmp_path_factory.mktemp("results")
     fs.write_forward_study(robot, ResultsDir(root).forward.root, path=SHORT, steps=STEPS, swing_seconds=0.05,
-                           cost_repeats=1, choices=CHEAP)
+                           choices=CHEAP)
     return root
 
 

@@ -72,10 +72,10 @@ def build_small_results(robot, results, design, maps):
     # the design study (Figures 15 and 16) on one robot, one factor, one payload, three controller models, both
     # plants: the session's small design study (tests/conftest.py), which test_design_study.py checks
     shutil.copytree(ResultsDir(design).design.root, ResultsDir(results).design.root)
-    # the forward study on a 0.03 s line, two cheap engines, a short swing, one timing round
+    # the forward study on a 0.03 s line, two cheap engines, a short swing
     write_forward_study(robot, ResultsDir(results).forward.root,
                         path=PathSpec(kind="line", law="cycloidal", distance=0.01, duration=0.03),
-                        steps={"loop-closure": (5e-4, 2.5e-4)}, swing_seconds=0.03, cost_repeats=1,
+                        steps={"loop-closure": (5e-4, 2.5e-4)}, swing_seconds=0.03,
                         choices=("loop-closure:mode=forward", "pinocchio:mode=forward"))
     return results
 
