@@ -9,6 +9,8 @@ before anything is written, with a one-line StudyError naming it.
 
 from __future__ import annotations
 
+import csv
+import gzip
 import hashlib
 import json
 import os
@@ -222,12 +224,26 @@ def write_csv(frame: pd.DataFrame, target: str | Path, float_format: str | None 
 VARIANT_PREFIX = "v_"
 
 
+def _csv_header(path: str | Path) -> list[str]:
+    """The column names of a CSV file (its first record), read by the csv module: pandas spent ~4 ms on a
+    ``nrows=0`` read, as much as on a whole case's metrics, and the sweep reads one per case."""
+    opener = gzip.open if str(path).endswith(".gz") else open
+    with opener(path, "rt", newline="") as f:
+        return next(csv.reader(f), [])
+
+
+#: The columns of a metrics table read as text (and the ``v_*`` ones); every other column is a number.
+TEXT_COLUMNS = ("case", "message", "status", "label", "variant", "path", "robot", "path_kind", "law", "start")
+
+
+def _text_columns(columns) -> list[str]:
+    return [c for c in columns if c in TEXT_COLUMNS or c.startswith(VARIANT_PREFIX)]
+
+
 def read_metrics(path: str | Path) -> pd.DataFrame:
     """A metrics table (sweep, baseline or cache entry): empty messages stay empty strings, blank
     numbers are NaN (a failed case has no metrics)."""
-    head = pd.read_csv(path, nrows=0).columns
-    text = {c: str for c in head if c in ("case", "message", "status", "label", "variant", "path", "robot",
-                                          "path_kind", "law", "start") or c.startswith(VARIANT_PREFIX)}
+    text = {c: str for c in _text_columns(_csv_header(path))}
     frame = pd.read_csv(path, keep_default_na=False, na_values=[""], dtype=text)
     for c in text:
         if c not in ("status",):

@@ -105,6 +105,20 @@ def test_failing_case_is_recorded_and_sweep_goes_on(robot, tmp_path):
     assert (table[table.elevation == 0.0].status == "ok").all()
 
 
+def test_the_rows_a_sweep_computes_give_the_table_its_cache_files_give(robot, tmp_path):
+    # the sweep aggregates the rows it has just computed without reading their cache files back: the table
+    # must be the same bytes as one built from those files (a failed case, variant and text columns included)
+    cases = (lc_cases([0.0], [-80.0, 30.0], duration=0.7) + lc_cases([30.0], [45.0], choice="simplified:solver=lu")
+             + lc_cases([30.0], [45.0], choice="lumped-mass"))
+    first = sweep(cases, robot, tmp_path, progress=False)
+    assert first.n_run == 4 and first.n_failed == 1
+    computed = (tmp_path / "metrics.csv").read_bytes()
+    (tmp_path / "manifest.json").unlink()  # the tables are rebuilt, every case from its cache file
+    again = sweep(cases, robot, tmp_path, progress=False)
+    assert again.n_run == 0 and (tmp_path / "metrics.csv").read_bytes() == computed
+    pd.testing.assert_frame_equal(first.metrics, again.metrics)  # and the same frame, types included
+
+
 def test_parallel_jobs_give_the_same_metrics(robot, tmp_path):
     cases = lc_cases([0.0, 120.0], [30.0])
     sweep(cases, robot, tmp_path / "serial", progress=False)
