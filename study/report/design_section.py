@@ -12,6 +12,8 @@ import pandas as pd
 from study.experiments.design import STATED_MODEL
 from study.experiments.design_study import (EXACT_REL, MASSES_OFF, MASSES_RIGHT, DesignData, display,
                                             error_ranges, side)
+from study.experiments.step_store import taken_note
+from study.paths import ResultsDir
 
 #: The figures of the section, by module name.
 FIGURE_NAMES = ("fig15_mass_sensitivity", "fig16_tracking")
@@ -256,8 +258,11 @@ def section(results: Path, figures: dict) -> list[str]:
            + (", ".join(f"{', '.join(f'`{display(m)}`' for m in ms)} on {robot}" for robot, ms in tracked.items()) or "none")
            + ", cut to keep the step within a minute of CPU.")
     # its own line: a time, which the stale check leaves out (study.report.stale.TIMING)
+    taken = taken_note(ResultsDir(Path(results)).design.root)
+    when = (f" when it was computed ({(taken.get('computed') or {}).get('date', '?')[:10]}; this report took its tables "
+            "from the step store)" if taken else "")
     cost = (f"The step took {sum(cpu.values()):.0f} CPU seconds (" + ", ".join(f"{k} {v:.0f}" for k, v in cpu.items())
-            + ").")
+            + f"){when}.")
     masses = _masses_frame(d)
     lines = [*head, ran, "", cost, "",
              "Motor sizing over the cycle, per chain (1 / 2 / 3): signed peak torque, RMS torque, peak arm speed, "
