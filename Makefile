@@ -88,7 +88,7 @@ report: export DELTA_STUDY_TIMING = $(CURDIR)/results/timing
 # 3-1-3 angles' condition estimates, the azimuth FLARM's non-finite samples).
 report: sweep maps
 	$(CLI) paper $(STEP_STORE) & $(BESIDE) $(CLI) convergence $(STEP_STORE); $(BOTH_DONE)
-	$(CLI) bench --no-cold-compile --out results/bench.json
+	$(CLI) bench --no-cold-compile $(BENCH_FLAGS) --out results/bench.json
 	$(CLI) design --jobs $(JOBS) $(STEP_STORE) & $(BESIDE) $(CLI) forward $(STEP_STORE); $(BOTH_DONE)
 	$(CLI) report --jobs $(JOBS)
 	$(CLI) html
@@ -97,9 +97,11 @@ html: setup
 	$(CLI) html
 
 # CI: the committed report is what the code produces (every number, within the tolerance of its kind;
-# timings and provenance excluded): regenerate it and compare with the committed copy.
+# timings and provenance excluded): regenerate it and compare with the committed copy. No timing is
+# compared, so its bench times each thing once (every part runs, ~15 s instead of ~40 s); the report it
+# regenerates is for the comparison, not for committing (make report writes that one).
 report-check: setup
-	@committed=$$(mktemp) && cp report/report.md $$committed && $(MAKE) report && \
+	@committed=$$(mktemp) && cp report/report.md $$committed && $(MAKE) report BENCH_FLAGS="--repeats 1 --rounds 1" && \
 		$(CLI) stale --committed $$committed
 
 # The report rendered in a real browser (headless Chromium, installed here if missing).

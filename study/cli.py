@@ -140,7 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="median microseconds per sample of each pipeline, in one run")
     bench.add_argument("--pipeline", action="append", default=None)
-    bench.add_argument("--repeats", type=int, default=5)
+    bench.add_argument("--repeats", type=int, default=5, help="interleaved rounds of the per-sample timings")
+    bench.add_argument("--rounds", type=int, default=None,
+                       help="rounds of the forward, control and growth timings (default: each part's own, 2-3)")
     _add_path_args(bench)
     bench.add_argument("--json", action="store_true")
     bench.add_argument("--out", default=None, help="also write the JSON to this file")
@@ -515,7 +517,7 @@ def cmd_bench(args) -> int:
     parts = None if all(v is None for v in chosen.values()) else \
         [p for p, v in chosen.items() if v or (v is None and args.pipeline is None)]
     out = study_bench(robot, _trajectory(args, robot), args.pipeline, args.repeats, args.cold_compile, parts,
-                      args.max_samples)
+                      args.max_samples, args.rounds)
     if args.out:
         write_json(out, args.out)
     if args.json:

@@ -117,14 +117,16 @@ PARTS = ("forward", "control", "memory", "growth")
 
 
 def study_bench(robot: Robot, trajectory: Trajectory, names: list[str] | None = None, repeats: int = 5,
-                cold_compile: bool = True, parts=None, max_samples: int | None = None) -> dict:
+                cold_compile: bool = True, parts=None, max_samples: int | None = None,
+                rounds: int | None = None) -> dict:
     """The bench of ``delta-study bench``: kinematics like for like, every case on the robot without its
     mass model (no torques); then, apart under ``"torques"``, the torque pipelines with it (the cost of
     each torque pipeline). ``names`` None: every pipeline and ``design.BENCH_TOPOLOGIES``. ``cold_compile``:
     also time the compiled kernels compiled afresh (``cold_compile_seconds``; the report does not use it).
     ``parts``: the sections of ``PARTS`` to add (``bench_growth``), for the bare pipelines of ``names`` (their
     default variants); None: all of them for the whole bench (``names`` None), none when ``names`` are given.
-    ``max_samples``: the sample limit the memory is compared with (default ``trajectory.MAX_SAMPLES``)."""
+    ``max_samples``: the sample limit the memory is compared with (default ``trajectory.MAX_SAMPLES``).
+    ``rounds``: the timing rounds of every part (None: each part's own; ``bench_growth.bench_parts``)."""
     from dataclasses import replace
 
     from study.delta.trajectory import MAX_SAMPLES
@@ -133,6 +135,8 @@ def study_bench(robot: Robot, trajectory: Trajectory, names: list[str] | None = 
 
     if not isinstance(repeats, int) or repeats < 1:
         raise StudyError(f"--repeats must be at least 1, got {repeats}")
+    if rounds is not None and (not isinstance(rounds, int) or rounds < 1):
+        raise StudyError(f"--rounds must be at least 1, got {rounds}")
     parts = list(PARTS if names is None else ()) if parts is None else list(parts)
     unknown = [p for p in parts if p not in PARTS]
     if unknown:
@@ -147,7 +151,7 @@ def study_bench(robot: Robot, trajectory: Trajectory, names: list[str] | None = 
         out["torques"] = bench(robot, trajectory, torque, repeats=repeats, cold_compile=False)
     bare = [n for n in names if ":" not in n and (robot.inertia is not None or not spec_of[n].needs_inertia)]
     out.update(bench_parts(robot, bare, None if whole else sorted({PipelineChoice.parse(n).name for n in names}), parts,
-                           MAX_SAMPLES if max_samples is None else max_samples))
+                           MAX_SAMPLES if max_samples is None else max_samples, rounds))
     return out
 
 

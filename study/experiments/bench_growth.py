@@ -103,16 +103,17 @@ def _spread(values: list[float]) -> dict:
 # ---------------------------------------------------------------------------------------------------------
 # Forward dynamics and the closed loop, per simulated second
 # ---------------------------------------------------------------------------------------------------------
-def forward_cost(robot: Robot, names: list[str] | None = None) -> dict:
+def forward_cost(robot: Robot, names: list[str] | None = None, rounds: int | None = None) -> dict:
     """CPU seconds per simulated second of every forward choice (those of pipelines in ``names``; all when
-    None), by ``forward_study.cost``."""
+    None), by ``forward_study.cost``, median of ``rounds`` (None: ``FORWARD_ROUNDS``)."""
+    rounds = rounds or FORWARD_ROUNDS
     from study.experiments.forward_study import cost, forward_choices
 
     choices = [c for c in forward_choices() if names is None or c.name in names]
     entries = {}
     for choice in choices:
         seconds = FORWARD_SHORT.get(choice.name, FORWARD_SECONDS)
-        row = cost(robot, [choice], repeats=FORWARD_ROUNDS, seconds=seconds).to_dict("records")
+        row = cost(robot, [choice], repeats=rounds, seconds=seconds).to_dict("records")
         if not row or not math.isfinite(row[0]["cpu_s_per_simulated_s"]):
             entries[str(choice)] = {"status": "failed", "message": "no run of the stretch finished"}
             continue
@@ -126,7 +127,7 @@ def forward_cost(robot: Robot, names: list[str] | None = None) -> dict:
             "note": f"forward_study.cost: each engine at its default step, estimate off, runs of the first "
                     f"{FORWARD_SECONDS[0]} and {FORWARD_SECONDS[1]} s of the cycle differenced (set-up cancels; "
                     f"Exudyn {FORWARD_SHORT['exudyn'][0]} and {FORWARD_SHORT['exudyn'][1]} s, a third of the "
-                    f"stretch: ~12 CPU s per simulated second), median and quartiles of {FORWARD_ROUNDS} rounds, "
+                    f"stretch: ~12 CPU s per simulated second), median and quartiles of {rounds} rounds, "
                     f"CPU time (time.process_time)", "choices": entries}
 
 
@@ -134,10 +135,12 @@ CONTROL_CASES = (*((("reference", m) for m in ("reference", "simplified", "lumpe
                  ("pinocchio", "reference"))
 
 
-def control_cost(robot: Robot, cases=CONTROL_CASES) -> dict:
+def control_cost(robot: Robot, cases=CONTROL_CASES, rounds: int | None = None) -> dict:
     """CPU seconds per simulated second of the closed loop (computed torque, default ``ControlOptions``) of
     each (plant, controller model) of ``cases``: the first ``CONTROL_SECONDS`` of the cycle, the two run
-    lengths differenced, median of ``CONTROL_ROUNDS``; an untimed run first (caches and compiles)."""
+    lengths differenced, median of ``rounds`` (None: ``CONTROL_ROUNDS``); an untimed run first (caches and
+    compiles)."""
+    rounds = rounds or CONTROL_ROUNDS
     from study.experiments.control import model_label, parse_model, simulate
 
     full = CYCLE_PATH.trajectory(robot)
@@ -151,7 +154,7 @@ def control_cost(robot: Robot, cases=CONTROL_CASES) -> dict:
         first = simulate(robot, short, model, plant=plant)
         first_cpu = time.process_time() - start
         per_second, statuses = [], {first.status}
-        for _ in range(CONTROL_ROUNDS):
+        for _ in range(rounds):
             cpu = []
             for trajectory in (short, long):
                 start = time.process_time()
@@ -161,13 +164,13 @@ def control_cost(robot: Robot, cases=CONTROL_CASES) -> dict:
         spread = _spread(per_second)
         entries[key] = {"cpu_s_per_simulated_s": spread["median"], "quartiles_s": spread["quartiles"],
                         "iqr_s": spread["quartiles"][1] - spread["quartiles"][0], "runs_s": spread["runs"],
-                        "rounds": CONTROL_ROUNDS, "simulated_s": span, "first_run_cpu_s": first_cpu,
+                        "rounds": rounds, "simulated_s": span, "first_run_cpu_s": first_cpu,
                         "statuses": sorted(statuses)}
     return {"unit": "CPU s per simulated s", "path": "the pick-and-place cycle (design.CYCLE_PATH) from rest",
             "note": f"control.simulate, computed torque at the default options (1 kHz, 20 Hz bandwidth, plant RK4 "
                     f"with its step-halving estimate), runs of the first {CONTROL_SECONDS[0]} and "
                     f"{CONTROL_SECONDS[1]} s of the cycle differenced (set-up cancels), median and quartiles of "
-                    f"{CONTROL_ROUNDS} rounds, CPU time (time.process_time)", "cases": entries}
+                    f"{rounds} rounds, CPU time (time.process_time)", "cases": entries}
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -275,7 +278,8 @@ def sample_growth(robot: Robot, names: list[str], seconds: float = GROWTH_SECOND
         for dt in dts:
             trajectory = PathSpec(duration=seconds, dt=dt).trajectory(robot)
             if len(runs) >= 2:  # 1e-3 and 1e-4 s always (an exponent needs two sizes); finer where affordable
-                predicted = runs[-1][2] / chosen[-1].n * trajectory.n * rounds
+                # (the sizes are chosen for the default rounds, so that fewer rounds time the same sizes)
+                predicted = runs[-1][2] / chosen[-1].n * trajectory.n * max(rounds, GROWTH_ROUNDS)
                 if predicted > GROWTH_RUN_BUDGET_S:
                     skipped.append({"dt_s": dt, "samples": trajectory.n, "predicted_cpu_s": predicted})
                     continue
@@ -309,7 +313,7 @@ def sample_growth(robot: Robot, names: list[str], seconds: float = GROWTH_SECOND
                     f"predicted CPU exceeds {GROWTH_RUN_BUDGET_S:g} s", "pipelines": entries}
 
 
-def case_growth(robot: Robot, counts=CASE_COUNTS, pipelines=CASE_PIPELINES) -> dict:
+def case_growth(robot: Robot, counts=CASE_COUNTS, pipelines=CASE_PIPELINES, rounds: int | None = None) -> dict:
     """CPU and wall seconds of ``sweep`` (jobs 1, a fresh temporary folder each: no case cached) over each
     count of cases of ``pipelines``, and the fitted exponents of both against the cases."""
     from study.experiments.cases import build_cases
@@ -331,10 +335,11 @@ def case_growth(robot: Robot, counts=CASE_COUNTS, pipelines=CASE_PIPELINES) -> d
 
     timed(len(choices))  # untimed: imports and the sweep's own first-use costs
     sizes = (len(choices), *counts)  # the first: the fixed part, a sweep of one case per pipeline
-    rounds = [[timed(n) for n in sizes] for _ in range(CASE_ROUNDS)]
-    n_all = [rounds[0][k][0] for k in range(len(sizes))]
-    cpu_all, wall_all = ([min(r[k][j] for r in rounds) for k in range(len(sizes))] for j in (1, 2))
-    failed = [max(r[k][3] for r in rounds) for k in range(1, len(sizes))]
+    rounds = rounds or CASE_ROUNDS
+    runs = [[timed(n) for n in sizes] for _ in range(rounds)]
+    n_all = [runs[0][k][0] for k in range(len(sizes))]
+    cpu_all, wall_all = ([min(r[k][j] for r in runs) for k in range(len(sizes))] for j in (1, 2))
+    failed = [max(r[k][3] for r in runs) for k in range(1, len(sizes))]
     fixed = (n_all[0], cpu_all[0])
     n_cases, cpu, wall = n_all[1:], cpu_all[1:], wall_all[1:]
     growing = [c - fixed[1] for c in cpu]
@@ -345,17 +350,20 @@ def case_growth(robot: Robot, counts=CASE_COUNTS, pipelines=CASE_PIPELINES) -> d
             "superlinear_above": SUPERLINEAR,
             "note": f"study.experiments.sweep.sweep, jobs 1, a fresh temporary folder per sweep (nothing cached), "
                     f"half the cases each pipeline on the first {GROWTH_SECONDS} s of lines at elevation 45 deg, "
-                    f"the least of {CASE_ROUNDS} rounds per count (CPU and wall apart); growing_cpu_s = cpu_s - fixed_cpu_s (a sweep of {fixed[0]} cases); "
+                    f"the least of {rounds} rounds per count (CPU and wall apart); growing_cpu_s = cpu_s - fixed_cpu_s (a sweep of {fixed[0]} cases); "
                     f"slope: least-squares exponent of growing_cpu_s against cases (log-log)"}
 
 
-def growth(robot: Robot, names: list[str]) -> dict:
-    return {"samples": sample_growth(robot, names), "cases": case_growth(robot)}
+def growth(robot: Robot, names: list[str], rounds: int | None = None) -> dict:
+    return {"samples": sample_growth(robot, names, rounds=rounds or GROWTH_ROUNDS),
+            "cases": case_growth(robot, rounds=rounds)}
 
 
-def bench_parts(robot: Robot, inverse: list[str], forward_names: list[str] | None, parts, max_samples: int) -> dict:
+def bench_parts(robot: Robot, inverse: list[str], forward_names: list[str] | None, parts, max_samples: int,
+                rounds: int | None = None) -> dict:
     """The sections of ``parts`` (``forward``, ``control``, ``memory``, ``growth``) for the inverse pipelines
-    ``inverse`` and the forward choices of ``forward_names`` (None: all), each with the CPU seconds it took."""
+    ``inverse`` and the forward choices of ``forward_names`` (None: all), each with the CPU seconds it took.
+    ``rounds``: the timing rounds of every part (None: each part's own, ``FORWARD_ROUNDS`` ...)."""
     out = {}
     with one_thread(respect_user=False):
         for part in parts:
@@ -364,12 +372,12 @@ def bench_parts(robot: Robot, inverse: list[str], forward_names: list[str] | Non
                 out[part] = {"status": "skipped", "message": "the robot has no mass model"}
                 continue
             if part == "forward":
-                out[part] = forward_cost(robot, forward_names)
+                out[part] = forward_cost(robot, forward_names, rounds)
             elif part == "control":
-                out[part] = control_cost(robot)
+                out[part] = control_cost(robot, rounds=rounds)
             elif part == "memory":
                 out[part] = memory(robot, inverse, max_samples)
             elif part == "growth":
-                out[part] = growth(robot, inverse)
+                out[part] = growth(robot, inverse, rounds)
             out[part]["bench_cpu_s"] = time.process_time() - start
     return out

@@ -51,6 +51,11 @@ def test_forward_and_control_per_simulated_second(robot, monkeypatch):
         assert _positive(entry["cpu_s_per_simulated_s"]) and entry["statuses"] == ["ok"]
         assert entry["cpu_s_per_simulated_s"] == pytest.approx(float(np.median(entry["runs_s"])), rel=1e-12)
         assert entry["simulated_s"] == pytest.approx(0.01, abs=1e-12)
+    # the rounds of the report check's bench (--rounds 1): every part times each thing once, same sections
+    once = bg.bench_parts(robot, ["loop-closure"], ["loop-closure"], ["forward", "control"], 10, rounds=1)
+    assert once["forward"]["choices"]["loop-closure:mode=forward"]["rounds"] == 1
+    assert len(once["control"]["cases"]) == len(bg.CONTROL_CASES)
+    assert {e["rounds"] for e in once["control"]["cases"].values()} == {1}
 
 
 BALLAST_DOUBLES = 100  # per sample: 800 bytes held through the whole run
