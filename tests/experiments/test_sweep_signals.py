@@ -49,9 +49,18 @@ def workers_of(pid: int) -> list[int]:
     return out
 
 
+def _sigint_as_at_a_terminal() -> None:
+    """In the sweep's process, before exec: SIGINT at its default, as in a terminal's foreground job. A process
+    started from a background job of a non-interactive shell (``make test &``, a CI script's ``cmd &``)
+    inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler: the sweep never saw the
+    test's Ctrl-C (seen: 'still running 30 s after Ctrl-C', SigIgn bit 2 set in /proc/PID/status)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(tmp_path, extra=()):
     proc = subprocess.Popen([*SWEEP, *extra, "--out", str(tmp_path / "sweep")], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_sigint_as_at_a_terminal)
     deadline = time.monotonic() + 60
     # wait until both workers run (the spawn start-up imports numpy, scipy and the model)
     while time.monotonic() < deadline and len([c for c in children(proc.pid) if children(c) == []]) < 2:
