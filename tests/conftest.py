@@ -63,3 +63,31 @@ def tiny_maps_results(tmp_path_factory):
     options = MapOptions(points=9, deviation_points=3, prepass_points=61, height_points=60)
     results = tmp_path_factory.mktemp("maps") / "results"
     return results, compute_maps(load("d3s800"), "d3s800", results, options), options
+
+
+# ---- parallel runs (pytest-xdist, `make test`: -n 2 --dist loadgroup) ----
+#: Test files whose tests must run in one worker, so that a fixture they share is built once: files sharing a
+#: session fixture are one group (its name), a file with an expensive module fixture is a group of its own
+#: (its path). Every other test is handed to whichever worker is free, one by one. Without xdist (one file
+#: run by hand, `make property`) the marks do nothing.
+XDIST_GROUPS = {
+    # the small design study and the tiny maps (above), and the figures' small results that copy both
+    "tests/experiments/test_design_study.py": "design-maps-figures",
+    "tests/experiments/test_maps.py": "design-maps-figures",
+    "tests/report/test_figures.py": "design-maps-figures",
+    # the small study and its report (tests/report/conftest.py)
+    "tests/report/test_report.py": "small-report",
+    "tests/report/test_html.py": "small-report",
+}
+#: Files whose module fixtures take a quarter of a second or more (measured: forward study 2.5 s, design jobs and
+#: store 0.6 s, control 0.3 s); each would be computed once per worker that runs one of the file's tests.
+XDIST_OWN_GROUP = ("tests/experiments/test_forward_study.py", "tests/experiments/test_design_jobs.py",
+                   "tests/experiments/test_store.py", "tests/experiments/test_control.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        path = item.nodeid.split("::", 1)[0]
+        group = XDIST_GROUPS.get(path) or (path if path in XDIST_OWN_GROUP else None)
+        if group:
+            item.add_marker(pytest.mark.xdist_group(group))
