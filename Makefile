@@ -29,8 +29,14 @@ $(TEST_STAMP): pyproject.toml
 	$(PIP) -e '.[test,dask,docs]'
 	touch $(STAMP) $(TEST_STAMP)
 
+# The suite in two pytest-xdist workers (one per core; --dist loadgroup keeps the tests that share an expensive
+# fixture in one worker: tests/conftest.py). Bytecode is written (PYTHONDONTWRITEBYTECODE unset for the run): the
+# packages are installed --no-compile, and where the environment sets it every interpreter the tests start
+# (two workers, the sweeps' workers, the examples, the notebook's kernel) compiled numpy, scipy, pandas and
+# numba from source again, ~1-4 s each; written once, they are read from .venv's __pycache__ from then on.
+TEST_JOBS ?= 2
 test: setup-test
-	$(ONE_THREAD) $(BIN)/python -m pytest -q
+	env -u PYTHONDONTWRITEBYTECODE $(ONE_THREAD) $(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadgroup
 
 # The long property run (hypothesis profile 'long'): random geometries and paths, every exact pipeline.
 property: setup-test
