@@ -85,9 +85,22 @@ XDIST_OWN_GROUP = ("tests/experiments/test_forward_study.py", "tests/experiments
                    "tests/experiments/test_store.py", "tests/experiments/test_control.py")
 
 
+#: In a worker, the longest units first (measured, seconds of one quiet worker): xdist hands units out in the
+#: order collected, and the figures' group (~35 s) or the notebook (~5 s) collected last kept one worker busy
+#: while the other had finished. Every other test keeps its place.
+XDIST_FIRST = ("design-maps-figures", "small-report", "tests/test_examples.py",
+               "tests/experiments/test_sweep_signals.py", "tests/pipelines/test_toy_pipeline.py")
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         path = item.nodeid.split("::", 1)[0]
         group = XDIST_GROUPS.get(path) or (path if path in XDIST_OWN_GROUP else None)
         if group:
             item.add_marker(pytest.mark.xdist_group(group))
+    if hasattr(config, "workerinput"):  # an xdist worker: every worker sorts alike (the collections must agree)
+        def rank(item):
+            path = item.nodeid.split("::", 1)[0]
+            key = XDIST_GROUPS.get(path, path)
+            return XDIST_FIRST.index(key) if key in XDIST_FIRST else len(XDIST_FIRST)
+        items.sort(key=rank)  # stable: the order within a file and among the rest is kept
