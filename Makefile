@@ -1,4 +1,9 @@
 # Thin front door: every target does its own set-up (the venv is built once, then reused).
+# Bytecode is written for every target (PYTHONDONTWRITEBYTECODE unset): the packages are installed
+# --no-compile, and where the environment sets it every interpreter a target starts (each step of the
+# report, the sweeps' and the tests' workers, the notebook's kernel) compiled numpy, scipy, pandas and numba
+# from source again, ~1-4 s each; written once, they are read from .venv's __pycache__ from then on.
+unexport PYTHONDONTWRITEBYTECODE
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -39,8 +44,11 @@ $(COMPILED): $(STAMP) $(KERNELS)
 	$(CLI) compile --jobs $(JOBS)
 	touch $@
 
+# The suite in two pytest-xdist workers (one per core; --dist loadgroup keeps the tests that share an expensive
+# fixture in one worker: tests/conftest.py).
+TEST_JOBS ?= 2
 test: setup-test compile
-	$(ONE_THREAD) $(BIN)/python -m pytest -q
+	$(ONE_THREAD) $(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadgroup
 
 # The long property run (hypothesis profile 'long'): random geometries and paths, every exact pipeline.
 property: setup-test compile
