@@ -431,17 +431,17 @@ def write_report(results: Path = RESULTS, report_dir: Path = REPORT, jobs: int =
 
 
 def _store_line(manifest: dict) -> str:
-    """Where the sweep's cases came from: computed in this run, or taken from the committed case store (keyed
+    """Where the sweep's cases came from: computed by the sweep that wrote the tables, or taken from the committed case store (keyed
     by inputs and code) with the share recomputed to check it."""
     store = manifest.get("store")
     n, run = manifest["n_cases"], manifest["n_run"]
     if not store:
-        return f"Cases: {n}, {run} computed in this run, {n - run} from the local cache."
+        return f"Cases: {n}, {run} computed in the sweep that wrote these tables, {n - run} from the local cache."
     now = store.get("n_checked_now", store["n_checked"])
     return (f"Cases: {n}; {store['n_restored']} taken from the committed case store `{store['folder']}` (keyed by "
-            f"their inputs and code), {store['n_checked']} of them recomputed by this code ({now} in this run, the "
-            "rest earlier, in the local cache) and agreeing with it within each metric's declared tolerance; "
-            f"{run} computed in this run.")
+            f"their inputs and code), {store['n_checked']} of them recomputed by this code ({now} in the sweep that "
+            "wrote these tables, the rest earlier, in the local cache) and agreeing with it within each metric's declared tolerance; "
+            f"{run} computed in that sweep.")
 
 
 #: The steps of ``make report`` before the report itself, in the order they run.
