@@ -239,11 +239,38 @@ def _tolerances(variant: dict):
     # Torques (N m, and of the chain's peak): measured ~6e-8 N m and ~4e-9 of peak, reproducible to
     # ~1e-11 N m between Newton settings; a decade below the stated 1e-6 of peaks of order 10 N m.
     if variant.get("mode") == "forward":
-        # a fixed-step integration, deterministic to the Newton tolerance: a decade below the figures
-        return absolute(theta=1e-7, omega=1e-6, alpha=1e-4, tau=1e-7, residual=1e-9)
+        # theta, omega: a fixed-step integration, deterministic to the Newton tolerance: a decade below the
+        # figures. alpha: the integrator's own unknowns at the step ends, which reproduce only to where
+        # Newton stopped (``_forward_alpha_tolerances``)
+        return {**absolute(theta=1e-7, omega=1e-6, alpha=1e-4, tau=1e-7, residual=1e-9),
+                **_forward_alpha_tolerances(Options())}
     if variant["velocity"] == "projected":
         return absolute(theta=1e-9, omega=1e-7, alpha=1e-6, tau=1e-7, residual=1e-9)
     return _raw_tolerances(Options())
+
+
+def _generalized_alpha(o: Options) -> tuple[float, float, float]:
+    """(beta, gamma, eps): generalized-alpha's (Chung-Hulbert) beta and gamma at the spectral radius, and
+    the Newton's stopping tolerance eps on the position-level equations (m, rad)."""
+    rho = o.spectral_radius
+    alpha_m, alpha_f = (2.0 * rho - 1.0) / (rho + 1.0), rho / (rho + 1.0)
+    gamma = 0.5 - alpha_m + alpha_f
+    beta = 0.25 * (1.0 - alpha_m + alpha_f) ** 2
+    return beta, gamma, max(o.newton_absolute_tolerance, o.newton_relative_tolerance)
+
+
+def _forward_alpha_tolerances(o: Options) -> dict[str, Tolerance]:
+    """mode=forward: the arm accelerations are the integrator's unknowns at the step ends, so (as the raw
+    rates, ``_raw_tolerances``) they reproduce only to Newton's stopping tolerance moved to the
+    accelerations, eps / (beta h^2) at the forward step h (``ForwardSettings.step``): ~0.09 rad/s^2 at
+    6.25e-5 s. Measured: the cycle's largest alpha error, 0.196 rad/s^2 (at a kink of the torque), moved
+    by 7.4e-3 rad/s^2 under another BLAS kernel (OPENBLAS_CORETYPE=Prescott) on one machine and by
+    1.3e-4 on another, where theta and omega moved by < 1e-12 rad and 1e-9 rad/s."""
+    beta, _, eps = _generalized_alpha(o)
+    acceleration = eps / (beta * o.forward.step ** 2)
+    return {"max_abs_alpha_error": Tolerance(acceleration, 1e-3, kind=SOLVER),
+            "rel_max_alpha_error": Tolerance(acceleration, 1e-3, kind=SOLVER,
+                                             of_case=lambda case: acceleration / case["peak_alpha"])}
 
 
 def _raw_tolerances(o: Options) -> dict[str, Tolerance]:
@@ -255,11 +282,7 @@ def _raw_tolerances(o: Options) -> dict[str, Tolerance]:
     to the accelerations by 1/(beta h^2) and to the rates by gamma/(beta h), h the case's dt; a torque
     moves by the acceleration's error times the chain's effective inertia, bounded by peak_tau /
     peak_alpha. The O(h^2) and O(h) errors of the raw rates themselves are deterministic: relative 1e-3."""
-    rho = o.spectral_radius
-    alpha_m, alpha_f = (2.0 * rho - 1.0) / (rho + 1.0), rho / (rho + 1.0)
-    gamma = 0.5 - alpha_m + alpha_f
-    beta = 0.25 * (1.0 - alpha_m + alpha_f) ** 2
-    eps = max(o.newton_absolute_tolerance, o.newton_relative_tolerance)
+    beta, gamma, eps = _generalized_alpha(o)
 
     def rate(case):
         return gamma * eps / (beta * case["dt"])
