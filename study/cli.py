@@ -276,7 +276,7 @@ def _step_store(args):
     return StepStore(Path(args.store) / "steps")
 
 
-def _taken(step: str, note) -> str:
+def _taken(note) -> str:
     """The words a command prints after its output folder: computed here, or taken from the store."""
     if note is None:
         return ""
@@ -326,7 +326,7 @@ def cmd_design(args) -> int:
               + ", ".join(f"{k} {v:.1f}" for k, v in cpu.items()) + ")")
     else:
         tracking = pd.read_csv(folder.tracking, keep_default_na=False, na_values=[""])
-        print(f"design -> {folder.root}{_taken('design', note)}")
+        print(f"design -> {folder.root}{_taken(note)}")
     not_ok = tracking[tracking["status"] != "ok"]
     for row in not_ok.itertuples():
         print(f"warning: design: {row.plant} / {row.model} / masses {row.masses}: {row.status}: {row.message}",
@@ -601,9 +601,7 @@ def cmd_maps(args) -> int:
     store, results = _step_store(args), Path(args.out or RESULTS)
     with worker_pool(args.jobs) as pool:  # one pool for every robot: its workers start once
         for name in names:
-            robot, runs = load(name), []
-
-            folder = maps_dir(results, name).root
+            robot, runs, folder = load(name), [], maps_dir(results, name).root
 
             def compute(out, robot=robot, name=name, runs=runs, folder=folder):
                 # compute_maps writes ROOT/maps/NAME: ROOT is the results folder, or (when the step store
@@ -617,7 +615,7 @@ def cmd_maps(args) -> int:
                                                     "deviation": not args.no_deviation}, folder, compute,
                             refresh=args.refresh_store)
             if note is not None:
-                print(f"maps of {name} -> {folder}{_taken('maps', note)}")
+                print(f"maps of {name} -> {folder}{_taken(note)}")
                 continue
             run = runs[-1]
             print(f"maps of {name} -> {folder} (working height {run.working_height:.4f} m; "
@@ -727,7 +725,7 @@ def cmd_paper(args) -> int:
     robot, out = load_robot(args.robot), Path(args.out or ResultsDir().paper.root)
     note = run_step(_step_store(args), "paper", {"robot": robot.to_dict()}, out,
                     lambda folder: write_paper_data(robot, folder), refresh=args.refresh_store)
-    print(f"paper path: every study choice -> {out}{_taken('paper', note)}")
+    print(f"paper path: every study choice -> {out}{_taken(note)}")
     return 0
 
 
@@ -747,7 +745,7 @@ def cmd_convergence(args) -> int:
 
     note = run_step(_step_store(args), "convergence", {"robot": robot.to_dict()}, folder.root, compute,
                     refresh=args.refresh_store)
-    print(f"convergence in dt -> {folder.table}{_taken('convergence', note)}")
+    print(f"convergence in dt -> {folder.table}{_taken(note)}")
     return 0
 
 
@@ -762,7 +760,7 @@ def cmd_forward(args) -> int:
     robot = load_robot(args.robot)
     note = run_step(_step_store(args), "forward", {"robot": robot.to_dict()}, folder.root,
                     lambda out: write_forward_study(robot, out).root, refresh=args.refresh_store)
-    print(f"forward dynamics -> {folder.root}{_taken('forward', note)}")
+    print(f"forward dynamics -> {folder.root}{_taken(note)}")
     return 0
 
 

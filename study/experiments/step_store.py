@@ -100,7 +100,12 @@ class StepStore:
         if record is None or record.get("key") != key:
             return None
         files = record.get("files")
-        if not isinstance(files, dict) or not files or any("/" in n or n.startswith(".") for n in files):
+        try:
+            valid = isinstance(files, dict) and files and not any("/" in n or n.startswith(".") for n in files) \
+                and all(int(f["bytes"]) >= 0 and isinstance(f["sha256"], str) for f in files.values())
+        except (KeyError, TypeError, ValueError):
+            valid = False
+        if not valid:
             raise StudyError(f"step store: {self.folder(step) / RECORD} lists no valid files")
         if sum(int(f["bytes"]) for f in files.values()) > MAX_STEP_BYTES:
             raise StudyError(f"step store: {step} holds more than {MAX_STEP_BYTES >> 20} MiB")

@@ -87,6 +87,11 @@ def test_a_tampered_store_is_refused_in_one_line_and_nothing_is_written(tmp_path
     packed.write_bytes(gzip.compress(b"0" * 10**6, mtime=0))
     with pytest.raises(StudyError, match="does not match its record"):
         ss.run_step(store, "toy", {}, out, _compute(calls))
+    record = json.loads((store.folder("toy") / ss.RECORD).read_text())
+    for files in ({}, {"table.csv": {"bytes": "many"}}, {"../x": {"bytes": 1, "sha256": ""}}, ["table.csv"]):
+        (store.folder("toy") / ss.RECORD).write_text(json.dumps({**record, "files": files}))
+        with pytest.raises(StudyError, match="lists no valid files"):
+            ss.run_step(store, "toy", {}, out, _compute(calls))
     (store.folder("toy") / ss.RECORD).write_text("{not json")
     with pytest.raises(StudyError, match="is not JSON"):
         ss.run_step(store, "toy", {}, out, _compute(calls))
