@@ -718,9 +718,8 @@ def cmd_baseline(args) -> int:
 def cmd_paper(args) -> int:
     from study.experiments.paper_path import write_paper_data
     from study.delta.library import load as load_robot
-    from study.paths import ResultsDir
-
     from study.experiments.step_store import run_step
+    from study.paths import ResultsDir
 
     robot, out = load_robot(args.robot), Path(args.out or ResultsDir().paper.root)
     note = run_step(_step_store(args), "paper", {"robot": robot.to_dict()}, out,
@@ -732,9 +731,8 @@ def cmd_paper(args) -> int:
 def cmd_convergence(args) -> int:
     from study.experiments.convergence import write_convergence
     from study.delta.library import load as load_robot
-    from study.paths import ConvergenceDir, ResultsDir
-
     from study.experiments.step_store import run_step
+    from study.paths import ConvergenceDir, ResultsDir
 
     folder = ConvergenceDir(args.out) if args.out else ResultsDir().convergence
     robot = load_robot(args.robot)
@@ -752,9 +750,8 @@ def cmd_convergence(args) -> int:
 def cmd_forward(args) -> int:
     from study.delta.library import load as load_robot
     from study.experiments.forward_study import write_forward_study
-    from study.paths import ForwardDir, ResultsDir
-
     from study.experiments.step_store import run_step
+    from study.paths import ForwardDir, ResultsDir
 
     folder = ForwardDir(args.out) if args.out else ResultsDir().forward
     robot = load_robot(args.robot)

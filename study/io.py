@@ -236,14 +236,10 @@ def _csv_header(path: str | Path) -> list[str]:
 TEXT_COLUMNS = ("case", "message", "status", "label", "variant", "path", "robot", "path_kind", "law", "start")
 
 
-def _text_columns(columns) -> list[str]:
-    return [c for c in columns if c in TEXT_COLUMNS or c.startswith(VARIANT_PREFIX)]
-
-
 def read_metrics(path: str | Path) -> pd.DataFrame:
     """A metrics table (sweep, baseline or cache entry): empty messages stay empty strings, blank
     numbers are NaN (a failed case has no metrics)."""
-    text = {c: str for c in _text_columns(_csv_header(path))}
+    text = {c: str for c in _csv_header(path) if c in TEXT_COLUMNS or c.startswith(VARIANT_PREFIX)}
     frame = pd.read_csv(path, keep_default_na=False, na_values=[""], dtype=text)
     for c in text:
         if c not in ("status",):

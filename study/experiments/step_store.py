@@ -36,7 +36,7 @@ from pathlib import Path
 from study.errors import StudyError
 from study.io import atomic_paths, check_output, dump_json, read_bounded_bytes
 from study.paths import ROOT
-from study.provenance import git_commit, package_versions
+from study.provenance import package_versions, provenance
 
 #: The study's code a step may run, as folders relative to the project; ``NOT_INPUTS`` are left out.
 STEP_SOURCES = ("study", "models")
@@ -156,8 +156,9 @@ def run_step(store: StepStore | None, step: str, inputs: dict, out: Path, comput
     beside ``out`` when there is a store, so that nothing but this run's files is stored; ``out`` itself
     without one) and returns the folder it wrote them in. The files reach ``out`` together. Returns the
     note of a taken step, or None when the step was computed in this run."""
-    import datetime
     import time
+
+    from study.pipelines import study_packages
 
     out = Path(out)
     if store is None:
@@ -176,10 +177,9 @@ def run_step(store: StepStore | None, step: str, inputs: dict, out: Path, comput
         files = sorted(f for f in written.iterdir() if f.is_file() and not f.name.startswith("."))
         if not files:
             raise StudyError(f"step {step} wrote no file")
-        store.keep(step, key, inputs, files, {
-            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "git_commit": git_commit(), "machine": f"{platform.system()} {platform.machine()} {_cpu_name()}",
-            "wall_s": time.monotonic() - wall, "cpu_s_parent": time.process_time() - cpu})
+        store.keep(step, key, inputs, files, {**provenance(study_packages()), "cpu": _cpu_name(),
+                                              "wall_s": time.monotonic() - wall,
+                                              "cpu_s_parent": time.process_time() - cpu})
         out.mkdir(parents=True, exist_ok=True)
         with atomic_paths(*(out / f.name for f in files)) as temps:
             for f, t in zip(files, temps):
