@@ -603,13 +603,10 @@ def cmd_maps(args) -> int:
         for name in names:
             robot, runs, folder = load(name), [], maps_dir(results, name).root
 
-            def compute(out, robot=robot, name=name, runs=runs, folder=folder):
-                # compute_maps writes ROOT/maps/NAME: ROOT is the results folder, or (when the step store
-                # computes it in a temporary folder OUT) OUT itself; the folder written is returned
-                root = results if out == folder else out
-                runs.append(compute_maps(robot, name, root, deviation=not args.no_deviation, jobs=args.jobs,
+            def compute(out, robot=robot, name=name, runs=runs):
+                runs.append(compute_maps(robot, name, out, deviation=not args.no_deviation, jobs=args.jobs,
                                          pool=pool))
-                return runs[-1].folder.root
+                return out
 
             note = run_step(store, f"maps/{name}", {"robot": robot.to_dict(), "name": name,
                                                     "deviation": not args.no_deviation}, folder, compute,

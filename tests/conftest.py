@@ -59,10 +59,11 @@ def tiny_maps_results(tmp_path_factory):
     Read-only: a test that edits it works on a copy."""
     from study.delta.library import load
     from study.experiments.maps import MapOptions, compute_maps
+    from study.paths import maps_dir
 
     options = MapOptions(points=9, deviation_points=3, prepass_points=61, height_points=60)
     results = tmp_path_factory.mktemp("maps") / "results"
-    return results, compute_maps(load("d3s800"), "d3s800", results, options), options
+    return results, compute_maps(load("d3s800"), "d3s800", maps_dir(results, "d3s800").root, options), options
 
 
 # ---- parallel runs (pytest-xdist, `make test`: -n 2 --dist loadgroup) ----

@@ -187,8 +187,9 @@ def _result_bytes(result) -> int:
 
 def _peak(name: str, robot: Robot, spec: PathSpec) -> tuple[int, int, int]:
     """(samples, tracemalloc peak bytes, result bytes) of building ``spec``'s path and running ``name``."""
-    from study.pipelines import run_pipeline
+    from study.pipelines import forget_conditioning, run_pipeline
 
+    forget_conditioning()  # the run's reachability check counted, as on a path of its own
     tracemalloc.start()
     try:
         trajectory = spec.trajectory(robot)
@@ -247,9 +248,11 @@ def memory(robot: Robot, names: list[str], max_samples: int = MAX_SAMPLES, budge
 # Growth
 # ---------------------------------------------------------------------------------------------------------
 def _timed_run(name: str, robot: Robot, trajectory):
-    """(solve_seconds, setup_seconds, CPU seconds of the whole call) of one run."""
-    from study.pipelines import run_pipeline
+    """(solve_seconds, setup_seconds, CPU seconds of the whole call) of one run, its reachability check
+    included (a path run once)."""
+    from study.pipelines import forget_conditioning, run_pipeline
 
+    forget_conditioning()
     start = time.process_time()
     result = run_pipeline(name, robot, trajectory)
     return result.solve_seconds, result.setup_seconds, time.process_time() - start

@@ -56,7 +56,7 @@ from study.experiments.workers import worker_pool
 from study.io import atomic_paths
 from study.delta.kinematics import arm_rate_jacobian, inverse_kinematics
 from study.delta.robot import Robot
-from study.paths import MapsDir, maps_dir
+from study.paths import MapsDir
 from study.pipelines import study_packages
 from study.provenance import provenance
 from study.delta.library import reach, reachable_mask
@@ -280,12 +280,13 @@ class MapsRun:
     seconds: dict = field(default_factory=dict)
 
 
-def compute_maps(robot: Robot, name: str, results: Path, options: MapOptions = MapOptions(),
+def compute_maps(robot: Robot, name: str, out: Path, options: MapOptions = MapOptions(),
                  deviation: bool = True, jobs: int = 1, pool=None) -> MapsRun:
-    """Compute and write a robot's maps (``workspace.csv``, ``deviation.csv`` unless ``deviation`` is False,
-    ``manifest.json``) under ``results/maps/<name>/``, all files together or none. ``pool``: a
-    ``worker_pool`` of ``jobs`` workers to run the deviation map in (default: one made for it)."""
-    folder = maps_dir(results, name)
+    """Compute and write the maps of robot ``name`` (``workspace.csv``, ``deviation.csv`` unless
+    ``deviation`` is False, ``manifest.json``) in the folder ``out`` (the study's is
+    ``study.paths.maps_dir(results, name)``), all files together or none. ``pool``: a ``worker_pool`` of
+    ``jobs`` workers to run the deviation map in (default: one made for it)."""
+    folder = MapsDir(Path(out))
     seconds = {}
     start = time.perf_counter()
     z_w = working_height(robot, options)

@@ -38,6 +38,11 @@ from study.io import atomic_paths, check_output, dump_json, read_bounded_bytes
 from study.paths import ROOT
 from study.provenance import package_versions, provenance
 
+#: The steps the store keeps, each with its output folder under the results folder. ``maps`` is one step per
+#: robot (``maps/<name>``, a folder each). The command of each takes ``--store`` (``study.cli``) and
+#: ``make report`` passes it (a test reads the Makefile); the report says of each where its files came from.
+STEPS = {"maps": "maps", "paper": "paper", "convergence": "convergence", "design": "design",
+         "forward": "forward"}
 #: The study's code a step may run, as folders relative to the project; ``NOT_INPUTS`` are left out.
 STEP_SOURCES = ("study", "models")
 NOT_INPUTS = ("study/report/",)
@@ -197,6 +202,17 @@ def _gunzip(packed: bytes, size: int) -> bytes | None:
     except zlib.error:
         return None
     return data if len(data) <= size and inflate.eof else None
+
+
+def step_folders(results: Path, step: str) -> list[Path]:
+    """The output folders of ``step`` under the results folder ``results`` that the store may have filled
+    (``maps``: every robot's; none for a step the store does not keep)."""
+    if step not in STEPS:
+        return []
+    folder = Path(results) / STEPS[step]
+    if step == "maps":
+        return sorted(p for p in folder.glob("*") if p.is_dir())
+    return [folder]
 
 
 def taken_note(out: Path) -> dict | None:

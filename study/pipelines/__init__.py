@@ -10,11 +10,14 @@ Pipelines never import this module: they receive a resolved variant and their op
 from __future__ import annotations
 
 import importlib
+import json
+from collections import OrderedDict
 
 import numpy as np
 
+from study.delta import kinematics
 from study.errors import VariantError
-from study.delta.kinematics import check_reachable
+from study.delta.kinematics import PathConditioning, check_reachable
 from study.delta.robot import Robot
 from study.pipelines.result import PipelineResult
 from study.pipelines.spec import PipelineSpec
@@ -101,14 +104,43 @@ def run_pipeline(name: str, robot: Robot, trajectory: Trajectory, variant: dict[
     """
     spec = get_spec(name)
     resolved = spec.resolve(variant)
-    conditioning = check_reachable(robot, trajectory)
+    conditioning = _conditioning(robot, trajectory)
     result = spec.run(robot, trajectory, resolved, options)
-    result.extra.setdefault("path_cond", conditioning.cond)
+    result.extra.setdefault("path_cond", conditioning.cond.copy())
     _refuse_non_finite_ok(result)
     if conditioning.flagged and not spec.reference and result.status == "ok":
         result.status = "ill-conditioned"
         result.message = "; ".join(m for m in (result.message, conditioning.message) if m)
     return result
+
+
+#: The conditioning of the last few paths checked (``_conditioning``): every pipeline of a sweep's path,
+#: the reference first, runs on the same trajectory, and ``check_reachable`` costs ~2 ms a 251-sample path.
+_CONDITIONING: OrderedDict = OrderedDict()
+CONDITIONING_KEPT = 8
+
+
+def _conditioning(robot: Robot, trajectory: Trajectory) -> PathConditioning:
+    """``check_reachable(robot, trajectory)``, remembered by the content of what it reads (the robot's
+    parameters, the samples' times, positions and velocities, the limits): a refusal is raised anew each
+    time (nothing is remembered of it)."""
+    key = (json.dumps(robot.to_dict(), sort_keys=True, default=str), kinematics.COND_LIMIT, kinematics.COND_FLAG,
+           *((a.shape, a.tobytes()) for a in map(np.ascontiguousarray, (trajectory.t, trajectory.position,
+                                                                        trajectory.velocity))))
+    if key in _CONDITIONING:
+        _CONDITIONING.move_to_end(key)
+        return _CONDITIONING[key]
+    conditioning = check_reachable(robot, trajectory)
+    _CONDITIONING[key] = conditioning
+    while len(_CONDITIONING) > CONDITIONING_KEPT:
+        _CONDITIONING.popitem(last=False)
+    return conditioning
+
+
+def forget_conditioning() -> None:
+    """Forget the remembered paths' conditioning (``_conditioning``): the next run of any path checks it
+    anew, as a path run alone would (the bench's measures of one run)."""
+    _CONDITIONING.clear()
 
 
 def _refuse_non_finite_ok(result: PipelineResult) -> None:

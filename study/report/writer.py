@@ -26,7 +26,7 @@ import pandas as pd
 from study.delta.library import resolve
 from study.experiments.cases import N_CHAINS, PipelineChoice
 from study.experiments.design import STATED_MODEL, TABLE1_CHOICES, TYPICAL, TYPICAL_RAW
-from study.experiments.step_store import taken_note
+from study.experiments.step_store import step_folders, taken_note
 from study.io import VARIANT_PREFIX, atomic_path, read_metrics
 from study.paths import REPORT, RESULTS, ReportDir, ResultsDir
 from study.pipelines import get_spec, study_packages
@@ -448,23 +448,13 @@ def _store_line(manifest: dict) -> str:
 REPORT_STEPS = ("sweep", "maps", "paper", "convergence", "bench", "design", "forward")
 
 
-def _step_folders(results: Path, step: str) -> list[Path]:
-    """The output folders of a computing step that the step store may fill (none for the sweep, whose
-    cases say where they came from, and the bench, always measured)."""
-    r = ResultsDir(results)
-    if step == "maps":
-        return sorted(p for p in (r.root / "maps").glob("*") if p.is_dir())
-    return {"paper": [r.paper.root], "convergence": [r.convergence.root], "design": [r.design.root],
-            "forward": [r.forward.root]}.get(step, [])
-
-
 def _source(results: Path, step: str) -> str:
     """Where a step's files came from: this run, or the step store (with when they were computed)."""
     if step == "sweep":
         return "case by case: the line above"
     if step == "bench":
         return "measured in this run"
-    taken = [(folder.name, taken_note(folder)) for folder in _step_folders(results, step)]
+    taken = [(folder.name, taken_note(folder)) for folder in step_folders(results, step)]
     taken = [(name, note) for name, note in taken if note is not None]
     if not taken:
         return "computed in this run"

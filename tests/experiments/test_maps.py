@@ -11,8 +11,8 @@ import pandas as pd
 import pytest
 
 from study.delta.kinematics import arm_rates, inverse_kinematics
-from study.experiments.maps import (DEVIATION_VARIANT, MapOptions, jacobian_measures, maps_dir,
-                        working_height)
+from study.experiments.maps import DEVIATION_VARIANT, MapOptions, jacobian_measures, working_height
+from study.paths import maps_dir
 from study.pipelines import run_pipeline
 from study.delta.library import load
 from study.delta.trajectory import straight_line

@@ -122,3 +122,17 @@ def test_no_computing_step_imports_the_reports_code():
     for command in (cli.cmd_paper, cli.cmd_convergence, cli.cmd_forward, cli.cmd_design, cli.cmd_maps,
                     cli._step_store, cli._taken):
         assert not {m for m in _imports(inspect.getsource(command)) if m.startswith("study.report")}
+
+
+def test_every_stored_step_is_one_declaration_the_cli_the_makefile_and_the_report_follow(tmp_path):
+    # STEPS is the one list: each step's command takes --store, make report passes it, and the report
+    # looks for the step's taken note in the folder STEPS names
+    parser = cli.build_parser()
+    makefile = (ROOT / "Makefile").read_text()
+    for step, folder in ss.STEPS.items():
+        args = parser.parse_args([step, "--store", str(tmp_path)])
+        assert args.store == str(tmp_path), step
+        assert any(f"$(CLI) {step} " in line and "$(STEP_STORE)" in line for line in makefile.splitlines()), step
+        target = tmp_path / "results" / folder / ("d3s800" if step == "maps" else "")
+        target.mkdir(parents=True, exist_ok=True)
+        assert ss.step_folders(tmp_path / "results", step) == [target], step

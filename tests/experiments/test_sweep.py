@@ -4,6 +4,7 @@ regression comparison (drift, missing and new rows, a gutted baseline)."""
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -117,6 +118,21 @@ def test_the_rows_a_sweep_computes_give_the_table_its_cache_files_give(robot, tm
     again = sweep(cases, robot, tmp_path, progress=False)
     assert again.n_run == 0 and (tmp_path / "metrics.csv").read_bytes() == computed
     pd.testing.assert_frame_equal(first.metrics, again.metrics)  # and the same frame, types included
+
+
+@pytest.mark.parametrize("choice", ["loop-closure", "simplified:solver=lu", "lumped-mass", "mujoco"])
+def test_a_cases_stored_samples_are_its_tidy_table_number_for_number(robot, choice):
+    # sample_values builds the stored columns from the runs' arrays; they must be the tidy table's (the
+    # pipelines above differ in what they return: alpha, tau, cond, rank, and the lumped-mass model's none)
+    from study.experiments.compare import compare
+    from study.experiments.sweep.execute import SAMPLE_VALUES, sample_values
+
+    case = lc_cases([30.0], [45.0], choice=choice)[0]
+    comparison = compare(robot, case, case.pipeline, dict(case.variant))
+    expected = comparison.samples().reindex(columns=list(SAMPLE_VALUES)).to_numpy(dtype=float)
+    got = sample_values(comparison)
+    assert list(got.columns) == list(SAMPLE_VALUES) and (got.dtypes == float).all()
+    np.testing.assert_array_equal(got.to_numpy(), expected)  # exact: the same numbers, NaN where none
 
 
 def test_parallel_jobs_give_the_same_metrics(robot, tmp_path):

@@ -116,3 +116,34 @@ def test_one_reachability_rule(robot):
         except UnreachableError:
             refused = True
         assert refused == (not mask[k]), P[k]
+
+
+def test_a_paths_conditioning_is_checked_once_for_its_pipelines_and_anew_for_any_other_path(robot, monkeypatch):
+    # run_pipeline remembers a path's check by its content: the same samples (the sweep's pipelines on one
+    # path) are checked once; another path, another robot, or a changed limit is checked anew, and a refusal
+    # is raised every time (never remembered)
+    import study.pipelines as pipelines
+    from study.delta import kinematics
+    from study.delta.trajectory import Trajectory
+
+    calls = []
+    real = pipelines.check_reachable
+    monkeypatch.setattr(pipelines, "check_reachable", lambda *a: calls.append(a) or real(*a))
+    pipelines.forget_conditioning()
+    path = PathSpec(duration=0.01).trajectory(robot)
+    first = run_pipeline("loop-closure", robot, path)
+    again = run_pipeline("lumped-mass", robot, Trajectory(path.t.copy(), path.position.copy(),
+                                                          path.velocity.copy(), path.acceleration.copy()))
+    assert len(calls) == 1
+    np.testing.assert_array_equal(first.extra["path_cond"], real(robot, path).cond)
+    assert again.extra["path_cond"] is not first.extra["path_cond"]  # each result its own copy
+    run_pipeline("loop-closure", robot, PathSpec(duration=0.02).trajectory(robot))
+    run_pipeline("loop-closure", with_payload(robot, 0.5), path)
+    monkeypatch.setattr(kinematics, "COND_FLAG", 2.0)
+    assert run_pipeline("lumped-mass", robot, path).status == "ill-conditioned"  # the new flag applies
+    assert len(calls) == 4
+    far = Trajectory(np.array([0.0]), np.array([[0.0, 0.0, -5.0]]), np.zeros((1, 3)), np.zeros((1, 3)))
+    for _ in range(2):
+        with pytest.raises(UnreachableError):
+            run_pipeline("loop-closure", robot, far)
+    assert len(calls) == 6

@@ -23,12 +23,12 @@ from study.experiments.bench import bench
 from study.experiments.cases import PipelineChoice, build_cases, line_paths
 from study.experiments.design import STUDY_CHOICES, TORQUE_CHOICES
 from study.experiments.forward_study import write_forward_study
-from study.experiments.maps import MapOptions, maps_dir
+from study.experiments.maps import MapOptions
 from study.experiments.paper_path import CYCLE_CHOICES, PAPER_PATH_CHOICES, write_paper_data
 from study.experiments.sweep import sweep
 from study.io import write_csv
 from study.delta.trajectory import PathSpec
-from study.paths import ResultsDir
+from study.paths import ResultsDir, maps_dir
 from study.pipelines import get_spec, pipeline_names
 from study.report.figures import FIGURES, table_markdown
 

@@ -18,7 +18,7 @@ import pandas as pd
 from study.delta.robot import Robot
 from study.errors import StudyError
 from study.experiments.cases import Case
-from study.experiments.compare import RUN_COLUMNS, compare, reference_run
+from study.experiments.compare import REFERENCE_QUANTITIES, RUN_COLUMNS, compare, reference_run
 from study.experiments.metrics import METRIC_COLUMNS
 from study.experiments.workers import worker_pool
 
@@ -89,8 +89,24 @@ def run_case(case: Case, robot: Robot) -> CaseOutput:
         return CaseOutput(metrics, pd.DataFrame(columns=list(SAMPLE_VALUES)))
     # the per-sample values only: the case's own columns are its metrics rows' (added once per case when
     # the aggregate is written, not once per sample in every cached file)
-    return CaseOutput(metrics, comparison.samples().reindex(columns=list(SAMPLE_VALUES)),
-                      comparison.result.options)
+    return CaseOutput(metrics, sample_values(comparison), comparison.result.options)
+
+
+def sample_values(comparison) -> pd.DataFrame:
+    """The columns ``SAMPLE_VALUES`` of ``comparison.samples()`` (one row per sample and chain), as float64,
+    the way a case's file stores them: built from the runs' arrays directly (the tidy table with its text
+    and integer columns cost ~2 ms a case, to be converted back to these numbers)."""
+    result, reference = comparison.result, comparison.reference
+    n = result.n
+    per_row = lambda a: np.repeat(np.asarray(a, dtype=float), 3)  # noqa: E731 (per sample -> per row)
+    chains = lambda a: np.full(3 * n, np.nan) if a is None else np.asarray(a, dtype=float).reshape(-1)  # noqa: E731
+    columns = {"t": per_row(result.t), "chain": np.tile(np.arange(1.0, 4.0), n),
+               **{name: chains(getattr(result, name)) for name in ("theta", "omega", "alpha", "tau")},
+               **{f"{name}_ref": chains(getattr(reference, name)) for name in REFERENCE_QUANTITIES},
+               "residual": per_row(result.residual),
+               "cond": np.full(3 * n, np.nan) if result.cond is None else per_row(result.cond),
+               "rank": np.full(3 * n, np.nan) if result.rank is None else per_row(result.rank)}
+    return pd.DataFrame(np.column_stack([columns[c] for c in SAMPLE_VALUES]), columns=list(SAMPLE_VALUES))
 
 
 

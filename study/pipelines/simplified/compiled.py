@@ -216,16 +216,45 @@ def _chain_of_body(body: int) -> int:
     return body - 1 if body <= 3 else (body - 4) // 2
 
 
+#: The block structure of each model topology met in this process (``_block_structure``), by
+#: ``_structure_key``: it depends on which bodies every row couples, not on the geometry, so every robot and
+#: start point of one variant shares it (the layout's index work is ~1.5 ms a model, its numbers ~0.1 ms).
+_STRUCTURES: dict[tuple, dict] = {}
+
+
+def _structure_key(model: Model) -> tuple:
+    """What the block structure depends on: the bodies' rotation sequences and the model's index arrays."""
+    arrays = (model.pt_rows, model.att_body, model.dot_a1, model.dot_a2, model.dot_rows, model.ang_rows,
+              model.ang_coord)
+    return (tuple(model.sequences),) + tuple((a.dtype.str, a.shape, a.tobytes()) for a in map(np.asarray, arrays))
+
+
 def block_layout(model: Model) -> BlockLayout:
-    """Read the geometry off ``model`` and lay out the block structure; AssertionError if the model's rows
-    do not have it (a change in ``model.py`` the block solver does not know about)."""
+    """Read the geometry off ``model`` and lay out the block structure (computed once per topology,
+    ``_STRUCTURES``); AssertionError if the model's rows do not have it (a change in ``model.py`` the block
+    solver does not know about)."""
+    key = _structure_key(model)
+    if key not in _STRUCTURES:
+        _STRUCTURES[key] = _block_structure(model)
+    att_u = model.att_u
+    n_pt = len(model.pt_rows)
+    # copies: a layout is the caller's to keep (a few microseconds; the index work is what is saved)
+    return BlockLayout(**{name: value.copy() for name, value in _STRUCTURES[key].items()},
+                       pt_u=att_u[: 2 * n_pt].reshape(n_pt, 2, 3).astype(float),
+                       dot_h=np.stack([att_u[model.dot_a1], att_u[model.dot_a2]], axis=1).astype(float),
+                       ang_value=model.ang_value.astype(float),
+                       arm_direction=np.ascontiguousarray(model.arm_direction, dtype=float),
+                       e_r=np.ascontiguousarray(model.robot.e_r), e_t=np.ascontiguousarray(model.robot.e_t))
+
+
+def _block_structure(model: Model) -> dict:
+    """The fields of ``BlockLayout`` that depend on the model's topology only (every field but the
+    geometry: pt_u, dot_h, ang_value, arm_direction, e_r, e_t), read off its index arrays."""
     m = N_CONSTRAINTS
     n_pt = len(model.pt_rows)
-    att_body, att_u = model.att_body, model.att_u
+    att_body = model.att_body
     pt_body = att_body[: 2 * n_pt].reshape(n_pt, 2).astype(np.int64)
-    pt_u = att_u[: 2 * n_pt].reshape(n_pt, 2, 3).astype(float)
     dot_body = np.stack([att_body[model.dot_a1], att_body[model.dot_a2]], axis=1).astype(np.int64)
-    dot_h = np.stack([att_u[model.dot_a1], att_u[model.dot_a2]], axis=1).astype(float)
     # bodies touched by every row (C_f rows: the ground, handled apart)
     row_bodies: list[set[int]] = [set() for _ in range(m)]
     for p, row in enumerate(model.pt_rows):
@@ -324,19 +353,14 @@ def block_layout(model: Model) -> BlockLayout:
     ground_rows = [[row_local[r] for r in rows if 0 in row_bodies[r]] for rows in chain_rows]
     if len({len(rows) for rows in ground_rows}) != 1:
         raise AssertionError(f"chains with {[len(r) for r in ground_rows]} rows on the ground")
-    return BlockLayout(axes=axes, pt_body=pt_body, pt_u=pt_u, pt_row=model.pt_rows.astype(np.int64),
-                       pt_idx=pt_idx, dot_body=dot_body, dot_h=dot_h,
-                       dot_row=model.dot_rows.astype(np.int64), dot_idx=dot_idx,
-                       ang_row=model.ang_rows.astype(np.int64), ang_coord=model.ang_coord.astype(np.int64),
-                       ang_value=model.ang_value.astype(float), J0=J0, C_qi=C_qi,
-                       chain_rows=np.array(chain_rows, dtype=np.int64), chain_cols=chain_cols,
-                       platform_cols=dep_position[platform_angles].astype(np.int64),
-                       dependent=DEPENDENT.astype(np.int64),
-                       ground_rows=np.array(ground_rows, dtype=np.int64),
-                       arms=np.array([arm_body(i) for i in range(N_CHAINS)], dtype=np.int64),
-                       arm_direction=np.ascontiguousarray(model.arm_direction, dtype=float),
-                       e_r=np.ascontiguousarray(model.robot.e_r), e_t=np.ascontiguousarray(model.robot.e_t),
-                       row_end=row_end, u_struct=u_struct, u_struct_count=u_struct_count)
+    return dict(axes=axes, pt_body=pt_body, pt_row=model.pt_rows.astype(np.int64), pt_idx=pt_idx,
+                dot_body=dot_body, dot_row=model.dot_rows.astype(np.int64), dot_idx=dot_idx,
+                ang_row=model.ang_rows.astype(np.int64), ang_coord=model.ang_coord.astype(np.int64),
+                J0=J0, C_qi=C_qi, chain_rows=np.array(chain_rows, dtype=np.int64), chain_cols=chain_cols,
+                platform_cols=dep_position[platform_angles].astype(np.int64),
+                dependent=DEPENDENT.astype(np.int64), ground_rows=np.array(ground_rows, dtype=np.int64),
+                arms=np.array([arm_body(i) for i in range(N_CHAINS)], dtype=np.int64),
+                row_end=row_end, u_struct=u_struct, u_struct_count=u_struct_count)
 
 
 def _symbolic_elimination(pattern: np.ndarray):
@@ -1346,6 +1370,43 @@ def _arm_motion(axes, arms, u_dir, e_r, e_t, q, qdot, qddot, out):
             out[s, 2, a] = al
 
 
+@njit(cache=True)
+def _arm_readout(axes, arms, u_dir, e_t, q, dx, out):
+    """e_t . (d x d'(dx_m)) (out[m, s, chain]) for every increment dx[m] (n, 66) at q (n, 66): the arm-rate
+    readout of ``_arm_motion``, linear in the increment (d = A u; d' = sum_k dA/d angle_k dx_k u), with A
+    and its derivatives evaluated once per sample for every increment."""
+    E, D, F = np.empty((3, 3, 3)), np.empty((3, 3, 3)), np.empty((3, 3, 3))
+    dA, T, T2 = np.empty((1, 3, 3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    A1, frames = np.empty((1, 3, 3)), np.empty((1, 2, 3))
+    qb, d, w = np.empty(6), np.empty(3), np.empty((3, 3))
+    one = np.zeros((1, 3), dtype=np.int64)
+    for s in range(q.shape[0]):
+        for a in range(arms.shape[0]):
+            b = arms[a]
+            for slot in range(3):
+                qb[3 + slot] = q[s, 6 * b + 3 + slot]
+                one[0, slot] = axes[b, slot]
+            _rotations(qb, one, True, A1, dA, frames, E, D, F, T, T2)
+            for i in range(3):
+                d[i] = 0.0
+                for k in range(3):
+                    w[k, i] = 0.0
+                for c in range(3):
+                    d[i] += A1[0, i, c] * u_dir[a, c]
+                    for k in range(3):
+                        w[k, i] += dA[0, k, i, c] * u_dir[a, c]
+            for m in range(dx.shape[0]):
+                total = 0.0
+                for i in range(3):
+                    i1, i2 = (i + 1) % 3, (i + 2) % 3
+                    v1, v2 = 0.0, 0.0
+                    for k in range(3):
+                        v1 += w[k, i1] * dx[m, s, 6 * b + 3 + k]
+                        v2 += w[k, i2] * dx[m, s, 6 * b + 3 + k]
+                    total += e_t[a, i] * (d[i1] * v2 - d[i2] * v1)
+                out[m, s, a] = total
+
+
 # ---------------------------------------------------------------------------------------------------
 # Python face
 # ---------------------------------------------------------------------------------------------------
@@ -1579,3 +1640,19 @@ def arm_motion(model: Model, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray)
     _arm_motion(axes, arms, np.ascontiguousarray(model.arm_direction, dtype=float),
                 np.ascontiguousarray(model.robot.e_r), np.ascontiguousarray(model.robot.e_t), q, qdot, qddot, out)
     return ArmMotion(out[:, 0].copy(), out[:, 1].copy(), out[:, 2].copy())
+
+
+def arm_readout(model: Model, q: np.ndarray, increments: np.ndarray) -> np.ndarray:
+    """The arm-rate readout omega = e_t . (d x d') of ``model.arm_angles`` applied to each increment, compiled:
+    ``increments`` (m, n, 66) of coordinate rates (or errors, the readout being linear in them) at ``q``
+    (n, 66); returns (m, n, 3) (any rotation sequence)."""
+    q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
+    increments = np.ascontiguousarray(increments, dtype=float)
+    if increments.ndim != 3 or increments.shape[1:] != q.shape:
+        raise ValueError(f"increments of shape {increments.shape} for q of shape {q.shape}")
+    arms = np.array([arm_body(i) for i in range(3)], dtype=np.int64)
+    axes = np.array([SEQUENCES[s] for s in model.sequences], dtype=np.int64)
+    out = np.empty((len(increments), len(q), 3))
+    _arm_readout(axes, arms, np.ascontiguousarray(model.arm_direction, dtype=float),
+                 np.ascontiguousarray(model.robot.e_t), q, increments, out)
+    return out

@@ -90,14 +90,16 @@ def predicted_errors(model: mbs.Model, solution) -> dict:
     roundoff of the solves, EPS cond max |x| over the dependent rates (or accelerations) of the sample:
     ``omega_roundoff``, ``alpha_roundoff`` (n, 1). Under ``position=integrate`` dq is the drift.
     """
-    q = solution.q
-    readout = lambda dx: np.abs(mbs.arm_angles(model, q, dx)[1])  # noqa: E731 (linear in dx)
+    from study.pipelines.simplified.compiled import arm_readout  # compiled, imported on use
+
     cond = np.where(np.isfinite(solution.cond), solution.cond, np.nan)[:, None]
     rates = np.max(np.abs(solution.qdot[:, mbs.DEPENDENT]), axis=1)[:, None]
     accelerations = np.max(np.abs(solution.qddot[:, mbs.DEPENDENT]), axis=1)[:, None]
-    theta_error, omega_error = readout(solution.q_error), readout(solution.qdot_error)
-    omega = np.abs(mbs.arm_angles(model, q, solution.qdot)[1])
-    alpha_error = readout(solution.qddot_error) + omega**2 * theta_error + 2.0 * omega * omega_error
+    # the arm-rate readout (linear in its increment) of the three error estimates and of qdot itself, in one
+    # compiled pass (the rotation of each arm evaluated once per sample for all four)
+    increments = np.stack([solution.q_error, solution.qdot_error, solution.qddot_error, solution.qdot])
+    theta_error, omega_error, qddot_readout, omega = np.abs(arm_readout(model, solution.q, increments))
+    alpha_error = qddot_readout + omega**2 * theta_error + 2.0 * omega * omega_error
     return {"theta": theta_error, "omega": omega_error, "alpha": alpha_error,
             "omega_roundoff": EPS * cond * rates, "alpha_roundoff": EPS * cond * accelerations}
 

@@ -185,14 +185,35 @@ class RotationKernel:
     SECOND_ORDER = ((0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (2, 0, 0), (0, 2, 0), (0, 0, 2),
                     (1, 1, 0), (1, 0, 1), (0, 1, 1))
 
+    #: The scatter pattern of each list of sequences met in this process (``_pattern``): positions, value
+    #: sources and the constant entries of the factor stacks (~2 ms of Python per pattern, built once).
+    _PATTERNS: dict[tuple, tuple] = {}
+
     def __init__(self, sequences: list[str]):
+        key = tuple(sequences)
+        if key not in self._PATTERNS:
+            self._PATTERNS[key] = self._pattern(key)
+        factors, factors10, rotation, (self._pos4, self._src4, self._pos1, self._src1, self._pos10,
+                                       self._src10) = self._PATTERNS[key]
+        self.n = len(sequences)
+        # value table per angle: rows cos, sin, -sin, -cos (filled per call); the stacks are this kernel's
+        # own buffers, copies of the pattern's constant entries
+        self._values = np.empty((4, self.n, 3))
+        self._factors, self._factors10, self._rot = factors.copy(), factors10.copy(), rotation.copy()
+        self._flat_factors10 = self._factors10.reshape(-1)
+        self._flat_values = self._values.reshape(-1)
+        self._flat_factors = self._factors.reshape(-1)
+        self._flat_rot = self._rot.reshape(-1)
+
+    @classmethod
+    def _pattern(cls, sequences: tuple) -> tuple:
+        """The factor stacks' constant entries (factors, factors10, rotation) and the flat scatter positions and
+        value sources (pos4, src4, pos1, src1, pos10, src10) of ``sequences``."""
         n = len(sequences)
-        self.n = n
-        # value table per angle: rows cos, sin, -sin, -cos (filled per call)
-        self._values = np.empty((4, n, 3))
-        self._factors = np.zeros((3, n, 4, 3, 3))
-        self._factors10 = np.zeros((3, n, len(self.SECOND_ORDER), 3, 3))
-        self._rot = np.zeros((3, n, 3, 3))
+        values_shape = (4, n, 3)
+        factors = np.zeros((3, n, 4, 3, 3))
+        factors10 = np.zeros((3, n, len(cls.SECOND_ORDER), 3, 3))
+        rotation = np.zeros((3, n, 3, 3))
         pos4, src4, pos1, src1, pos10, src10 = [], [], [], [], [], []
         COS, SIN, MSIN, MCOS = range(4)
         for b, name in enumerate(sequences):
@@ -205,32 +226,28 @@ class RotationKernel:
                 rot = [((i, i), COS), ((j, j), COS), (up, SIN), (down, MSIN)]
                 der = [((i, i), MSIN), ((j, j), MSIN), (up, COS), (down, MCOS)]
                 der2 = [((i, i), MCOS), ((j, j), MCOS), (up, MSIN), (down, SIN)]
-                for copy, orders in enumerate(self.SECOND_ORDER):
+                for copy, orders in enumerate(cls.SECOND_ORDER):
                     if orders[slot] == 0:
-                        self._factors10[slot, b, copy, axis, axis] = 1.0
+                        factors10[slot, b, copy, axis, axis] = 1.0
                     for (r, c), kind in (rot, der, der2)[orders[slot]]:
                         pos10.append((slot, b, copy, r, c))
                         src10.append((kind, b, slot))
                 for copy in range(4):
                     derivative = copy == slot + 1
                     if not derivative:
-                        self._factors[slot, b, copy, axis, axis] = 1.0
+                        factors[slot, b, copy, axis, axis] = 1.0
                     for (r, c), kind in (der if derivative else rot):
                         pos4.append((slot, b, copy, r, c))
                         src4.append((kind, b, slot))
-                self._rot[slot, b, axis, axis] = 1.0
+                rotation[slot, b, axis, axis] = 1.0
                 for (r, c), kind in rot:
                     pos1.append((slot, b, r, c))
                     src1.append((kind, b, slot))
         # flat positions in the factor stacks and in the value table (one conversion per list)
         flat = lambda index, shape: np.ravel_multi_index(tuple(np.array(index).T), shape)  # noqa: E731
-        self._pos4, self._src4 = flat(pos4, self._factors.shape), flat(src4, self._values.shape)
-        self._pos1, self._src1 = flat(pos1, self._rot.shape), flat(src1, self._values.shape)
-        self._pos10, self._src10 = flat(pos10, self._factors10.shape), flat(src10, self._values.shape)
-        self._flat_factors10 = self._factors10.reshape(-1)
-        self._flat_values = self._values.reshape(-1)
-        self._flat_factors = self._factors.reshape(-1)
-        self._flat_rot = self._rot.reshape(-1)
+        return factors, factors10, rotation, (flat(pos4, factors.shape), flat(src4, values_shape),
+                                              flat(pos1, rotation.shape), flat(src1, values_shape),
+                                              flat(pos10, factors10.shape), flat(src10, values_shape))
 
     def _fill_values(self, angles: np.ndarray) -> None:
         np.cos(angles, out=self._values[0])
