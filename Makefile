@@ -70,7 +70,12 @@ bench: setup compile
 # recomputes every case and step and rewrites the store deliberately (REFRESH=1 does it for one target).
 STORE       := results/store
 STORE_CHECK ?= 0.05
-STEP_STORE   = --store $(STORE) $(if $(REFRESH),--refresh-store)
+# The stored steps (study.experiments.step_store.STEPS; a test checks that the two lists agree). RECOMPUTE
+# names steps to compute anew although the store holds them (their stored copy is rewritten); REFRESH=1
+# recomputes all of them.
+STORED_STEPS := maps paper convergence design forward
+RECOMPUTE   ?=
+step_store   = --store $(STORE) $(if $(or $(REFRESH),$(filter $(1),$(RECOMPUTE))),--refresh-store)
 sweep: setup compile
 	$(CLI) sweep --preset report --jobs $(JOBS) --store $(STORE) $(if $(REFRESH),--refresh-store,--store-check $(STORE_CHECK))
 
@@ -79,7 +84,7 @@ store: setup compile
 
 # The workspace maps of the D3S-800 and the RL5-1450 (results/maps/).
 maps: setup compile
-	$(CLI) maps --robot d3s800 --robot rl5_1450 --jobs $(JOBS) $(STEP_STORE)
+	$(CLI) maps --robot d3s800 --robot rl5_1450 --jobs $(JOBS) $(call step_store,maps)
 
 # The whole study: sweep, paper-path data, maps, dt convergence, one bench run, figures, report, HTML page.
 # Steps that are one process each and write folders of their own run two at a time (two cores; Ctrl-C or
@@ -95,9 +100,9 @@ report: export DELTA_STUDY_TIMING = $(CURDIR)/results/timing
 # step stays in one process: run in a worker, its rank-deficient choices' results moved by rounding (the
 # 3-1-3 angles' condition estimates, the azimuth FLARM's non-finite samples).
 report: sweep maps
-	$(CLI) paper $(STEP_STORE) & $(BESIDE) $(CLI) convergence $(STEP_STORE); $(BOTH_DONE)
+	$(CLI) paper $(call step_store,paper) & $(BESIDE) $(CLI) convergence $(call step_store,convergence); $(BOTH_DONE)
 	$(CLI) bench --no-cold-compile $(BENCH_FLAGS) --out results/bench.json
-	$(CLI) design --jobs $(JOBS) $(STEP_STORE) & $(BESIDE) $(CLI) forward $(STEP_STORE); $(BOTH_DONE)
+	$(CLI) design --jobs $(JOBS) $(call step_store,design) & $(BESIDE) $(CLI) forward $(call step_store,forward); $(BOTH_DONE)
 	$(CLI) report --jobs $(JOBS)
 	$(CLI) html
 
@@ -107,9 +112,15 @@ html: setup
 # CI: the committed report is what the code produces (every number, within the tolerance of its kind;
 # timings and provenance excluded): regenerate it and compare with the committed copy. No timing is
 # compared, so its bench times each thing once (every part runs, ~15 s instead of ~40 s); the report it
-# regenerates is for the comparison, not for committing (make report writes that one).
+# regenerates is for the comparison, not for committing (make report writes that one). The stores are
+# taken by key; besides the sweep's share of recomputed cases, one stored step is recomputed on this
+# machine, SPOT_STEP: the commit's turn of STORED_STEPS (its hash modulo their number), so that successive
+# commits re-derive every step's numbers on CI's CPU (16-50 s each here).
+SPOT_STEP ?= $(word $(shell h=$$(git rev-parse --short=7 HEAD 2>/dev/null) && echo $$(( 0x$$h % $(words $(STORED_STEPS)) + 1 )) || echo 1),$(STORED_STEPS))
 report-check: setup
-	@committed=$$(mktemp) && cp report/report.md $$committed && $(MAKE) report BENCH_FLAGS="--repeats 1 --rounds 1" && \
+	@echo "report-check: the $(SPOT_STEP) step recomputed on this machine, the other stored steps taken by key"
+	@committed=$$(mktemp) && cp report/report.md $$committed && \
+		$(MAKE) report BENCH_FLAGS="--repeats 1 --rounds 1" RECOMPUTE="$(RECOMPUTE) $(SPOT_STEP)" && \
 		$(CLI) stale --committed $$committed
 
 # The report rendered in a real browser (headless Chromium, installed here if missing).

@@ -125,14 +125,18 @@ def test_no_computing_step_imports_the_reports_code():
 
 
 def test_every_stored_step_is_one_declaration_the_cli_the_makefile_and_the_report_follow(tmp_path):
-    # STEPS is the one list: each step's command takes --store, make report passes it, and the report
-    # looks for the step's taken note in the folder STEPS names
+    # STEPS is the one list: each step's command takes --store, make report passes it (and the Makefile's
+    # list, whose turn report-check recomputes, is the same), and the report looks for the step's taken
+    # note in the folder STEPS names
     parser = cli.build_parser()
     makefile = (ROOT / "Makefile").read_text()
+    declared = [line.partition(":=")[2].split() for line in makefile.splitlines() if line.startswith("STORED_STEPS")]
+    assert declared == [list(ss.STEPS)]
     for step, folder in ss.STEPS.items():
         args = parser.parse_args([step, "--store", str(tmp_path)])
         assert args.store == str(tmp_path), step
-        assert any(f"$(CLI) {step} " in line and "$(STEP_STORE)" in line for line in makefile.splitlines()), step
+        assert any(f"$(CLI) {step} " in line and f"$(call step_store,{step})" in line
+                   for line in makefile.splitlines()), step
         target = tmp_path / "results" / folder / ("d3s800" if step == "maps" else "")
         target.mkdir(parents=True, exist_ok=True)
         assert ss.step_folders(tmp_path / "results", step) == [target], step
