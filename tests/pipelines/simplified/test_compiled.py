@@ -309,3 +309,40 @@ def test_error_estimates_are_the_solver_modules_formulas(robot):
             assert np.max(np.abs(ours - reference)) <= 1e-9 * np.max(np.abs(reference))
     assert np.all(solution.q_error[:, mbs.INDEPENDENT] == 0.0)
     assert 0 < np.max(np.abs(solution.q_error)) < 1e-10  # the leftover Newton correction, below tol
+
+
+@pytest.mark.parametrize("orientation", mbs.ORIENTATIONS)
+def test_the_compiled_arm_readout_is_model_arm_angles_rate_readout(robot, orientation):
+    # the error estimates' readout (predicted_errors) against the numpy one it replaced, on random poses and
+    # increments: the same formula in another order of operations, so within a few units of roundoff of
+    # values of order 1 (1e-14; measured 9e-16)
+    model = mbs.build_model(robot, orientation)
+    rng = np.random.default_rng(7)
+    q = model.q0[None] + 0.2 * rng.standard_normal((40, mbs.N_COORDINATES))
+    increments = rng.standard_normal((3, 40, mbs.N_COORDINATES))
+    expected = np.stack([mbs.arm_angles(model, q, dx)[1] for dx in increments])
+    np.testing.assert_allclose(compiled.arm_readout(model, q, increments), expected, rtol=0, atol=1e-14)
+    with pytest.raises(ValueError, match="increments of shape"):
+        compiled.arm_readout(model, q, increments[:, :10])
+
+
+def test_a_layout_from_the_remembered_structure_is_the_one_built_from_scratch():
+    # the block structure is built once per topology and shared by every robot and start point; a layout
+    # assembled from it must be field for field the one built anew, and the caller's own copy
+    from study.delta.library import load
+
+    layouts, keys = [], []
+    for name, shift in (("d3s800", [0.03, -0.02, 0.08]), ("rl5_1450", [0.0, 0.05, 0.1])):
+        other = load(name)
+        model = mbs.build_model(other, P0=other.home + np.array(shift))
+        compiled._STRUCTURES.clear()
+        fresh = compiled.block_layout(model)
+        again = compiled.block_layout(model)  # from the remembered structure
+        for field, value in vars(fresh).items():
+            np.testing.assert_array_equal(getattr(again, field), value, err_msg=field)
+        again.J0[:] = -1.0
+        assert not np.array_equal(compiled.block_layout(model).J0, again.J0)
+        layouts.append(fresh)
+        keys.append(compiled._structure_key(model))
+    assert keys[0] == keys[1]  # the two robots share one topology
+    assert not np.array_equal(layouts[0].pt_u, layouts[1].pt_u)  # not their geometry
