@@ -151,7 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     for part, what in (("forward", "forward dynamics per simulated second (~3 CPU s)"),
                        ("control", "the closed loop per simulated second (~5 CPU s)"),
                        ("memory", "bytes per sample against the sample limit (~5 CPU s)"),
-                       ("growth", "cost against samples per path and cases per sweep (~25 CPU s)")):
+                       ("growth", "cost against samples per path and cases per sweep, and the simplified model inside "
+                                  "a sweep against its own timer (~35 CPU s)")):
         bench.add_argument(f"--{part}", action=argparse.BooleanOptionalAction, default=None,
                            help=f"{what}; default: on for the whole bench, off with --pipeline")
 
@@ -554,6 +555,10 @@ def cmd_bench(args) -> int:
         if growth.get("cases", {}).get("slope") is not None:
             print(f"  {'sweep':28s} exponent {growth['cases']['slope']:.2f} over {growth['cases']['cases']} cases"
                   + (" (superlinear)" if growth["cases"]["superlinear"] else ""))
+        for name, entry in growth.get("in_sweep", {}).get("pipelines", {}).items():
+            print(f"  {name + ' in a sweep':28s} {entry['in_sweep_us_per_sample']:10.1f} us/sample, "
+                  f"{entry['ratio']:.2f} x its own {entry['own_us_per_sample']:.1f} (rounds "
+                  + ", ".join(f"{r:.2f}" for r in entry["ratios"]) + ")")
     return 0
 
 

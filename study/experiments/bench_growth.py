@@ -18,6 +18,8 @@ and ``growth``); every part is measured in the same run, BLAS on one thread (as 
   ``sweep`` over 10, 30 and 100 cases; the fitted exponent of the part that grows (least-squares slope of
   log time against log size, the time of a run of two samples or a sweep of two cases taken off) and
   ``superlinear`` when it exceeds ``SUPERLINEAR``.
+- ``in_sweep_cost``: a pipeline's CPU per sample inside a sweep (its marginal cost beside the loop closure on
+  the same paths) against its own timed per-sample figure, the bench's (``growth["in_sweep"]``).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import numpy as np
 
 from study.blas import one_thread
 from study.delta.robot import Robot
+from study.errors import StudyError
 from study.delta.trajectory import MAX_SAMPLES, PathSpec
 from study.experiments.cases import PipelineChoice
 from study.experiments.design import CYCLE_PATH
@@ -79,6 +82,13 @@ GROWTH_RUN_BUDGET_S = 5.0
 CASE_COUNTS = (10, 30, 100)
 CASE_ROUNDS = 2
 CASE_PIPELINES = ("loop-closure",)
+#: A pipeline inside a sweep against its own timed loop: the sweep of ``IN_SWEEP_PIPELINES`` beside the
+#: loop closure on ``IN_SWEEP_PATHS`` lines (elevation 45 deg, the default 0.25 s at 1 ms: 251 samples, in as
+#: many plan angles) less the loop closure's alone on the same paths, ``IN_SWEEP_ROUNDS`` rounds (each ~1 CPU
+#: s for the simplified model).
+IN_SWEEP_PIPELINES = ("simplified",)
+IN_SWEEP_PATHS = 20
+IN_SWEEP_ROUNDS = 5
 #: A fitted exponent above this is flagged superlinear: 15 % above linear, beyond the scatter of the slope
 #: of timings of one shared machine (the exponents of linear loops measured here lie within 0.85-1.05).
 SUPERLINEAR = 1.15
@@ -357,9 +367,66 @@ def case_growth(robot: Robot, counts=CASE_COUNTS, pipelines=CASE_PIPELINES, roun
                     f"slope: least-squares exponent of growing_cpu_s against cases (log-log)"}
 
 
+def in_sweep_cost(robot: Robot, pipelines=IN_SWEEP_PIPELINES, paths: int = IN_SWEEP_PATHS,
+                  rounds: int | None = None) -> dict:
+    """What a case of each pipeline of ``pipelines`` (default variant) costs inside a sweep, per sample,
+    against the pipeline's own per-sample figure (the bench's: its timed loop, ``solve_seconds`` / samples).
+
+    Per round, two sweeps (jobs 1, fresh folders, nothing cached, the remembered references and path checks
+    forgotten first) on the same ``paths`` lines: the loop closure alone, and the pipeline beside it, as in
+    the report's grid (the reference run once per path, shared). The difference of their CPU seconds over
+    the pipeline's samples is its marginal cost in the sweep: its whole run (model set-up, accuracy
+    indicator, status) and its share of the sweep's machinery (metrics, samples table, case files, keys).
+    ``own_us_per_sample`` is the median of the pipeline's own timer over the same cases (their
+    ``us_per_sample`` metric); ``ratio`` the median marginal over it, with the ratios of every round."""
+    from study.experiments.cases import build_cases
+    from study.experiments.sweep import execute, sweep
+    from study.pipelines import REFERENCE, forget_conditioning
+
+    rounds = rounds or IN_SWEEP_ROUNDS
+    samples = PathSpec(elevation=45.0).trajectory(robot).n  # every line of the measure has as many
+
+    def cpu(choices, k0):
+        todo = build_cases([PipelineChoice.parse(c) for c in choices],
+                           [PathSpec(plan=(360.0 * k / paths + k0) % 360.0, elevation=45.0) for k in range(paths)])
+        execute._references.clear()
+        forget_conditioning()
+        with tempfile.TemporaryDirectory(prefix="bench-in-sweep-") as folder:
+            start = time.process_time()
+            result = sweep(todo, robot, folder, jobs=1, progress=False)
+            return time.process_time() - start, result.metrics
+
+    entries = {}
+    for name in pipelines:
+        cpu([REFERENCE, name], 0.5)  # untimed: imports, compiles, first-use costs
+        marginal, own = [], []
+        for r in range(rounds):
+            shift = 7.0 * r  # other paths each round (the same two sweeps within it)
+            alone, _ = cpu([REFERENCE], shift)
+            beside, metrics = cpu([REFERENCE, name], shift)
+            cases = metrics[(metrics.pipeline == name) & (metrics.chain == 1)]
+            if (cases.status == "failed").any():
+                raise StudyError(f"bench: a {name} case failed in the in-sweep measure: {cases.message.iloc[0]}")
+            marginal.append(1e6 * (beside - alone) / (len(cases) * samples))
+            own.append(float(cases.us_per_sample.median()))
+        spread = _spread(marginal)
+        ratios = [m / o for m, o in zip(marginal, own)]
+        entries[name] = {"in_sweep_us_per_sample": spread["median"], "quartiles_us": spread["quartiles"],
+                         "runs_us": spread["runs"], "own_us_per_sample": statistics.median(own),
+                         "ratio": spread["median"] / statistics.median(own), "ratios": ratios,
+                         "cases": paths, "samples": samples, "rounds": rounds}
+    return {"unit": "CPU us per sample", "pipelines": entries,
+            "note": f"each round: sweeps (jobs 1, nothing cached) of the loop closure alone and of the pipeline "
+                    f"beside it on the same {paths} lines (elevation 45 deg, 0.25 s at 1 ms), the difference of "
+                    f"their CPU over the pipeline's samples; against the median of the pipeline's own timer "
+                    f"(us_per_sample, the bench's figure) over the same cases; median and quartiles of {rounds} "
+                    f"rounds, other plan angles each round"}
+
+
 def growth(robot: Robot, names: list[str], rounds: int | None = None) -> dict:
     return {"samples": sample_growth(robot, names, rounds=rounds or GROWTH_ROUNDS),
-            "cases": case_growth(robot, rounds=rounds)}
+            "cases": case_growth(robot, rounds=rounds),
+            "in_sweep": in_sweep_cost(robot, [n for n in IN_SWEEP_PIPELINES if n in names], rounds=rounds)}
 
 
 def bench_parts(robot: Robot, inverse: list[str], forward_names: list[str] | None, parts, max_samples: int,

@@ -171,3 +171,46 @@ def test_the_reports_paragraph_quotes_the_bench_sections():
     lines = _figure_sections({"fig19_growth": {"paths": ["out/fig19_growth.png"], "caption": "**Figure 19.** c",
                                                "table": [{"a": 1}], "paragraph": [text, ""]}})
     assert lines.index(text) > lines.index("**Figure 19.** c")
+
+
+BURN_S = 0.03  # CPU seconds a case of the "slow-set-up" pipeline spends outside its timed loop
+
+
+@pytest.fixture
+def slow_setup():
+    """The loop closure plus BURN_S of CPU spent before its run, outside the timer its us_per_sample reads."""
+    import time
+
+    from study.pipelines import loop_closure
+    from study.pipelines.spec import PipelineSpec, absolute
+
+    def run(robot, trajectory, variant, options=None):
+        start = time.process_time()
+        while time.process_time() - start < BURN_S:
+            pass
+        result = loop_closure.run(robot, trajectory, {})
+        result.pipeline, result.variant = "slow-set-up", dict(variant)
+        return result
+
+    pipelines.register(PipelineSpec(name="slow-set-up", run=run, variants={"load": ("on",)},
+                                    tolerances=lambda variant: absolute(theta=1e-12, omega=1e-11),
+                                    label="slow set-up", colour="tab:olive", summary="a test's slow set-up",
+                                    sources=(__file__,)))
+    yield
+    pipelines.unregister("slow-set-up")
+
+
+def test_in_sweep_cost_counts_what_a_case_costs_outside_its_timer(robot, slow_setup):
+    # a case that burns BURN_S outside its own timer costs at least that much per case in the sweep: per
+    # sample at least BURN_S / samples beyond the loop closure's own figure, and its ratio to its timer
+    # is that large; at most BURN_S plus 20 ms a case of sweep machinery and the loop closure's own run
+    out = bg.in_sweep_cost(robot, pipelines=("slow-set-up",), paths=3, rounds=2)
+    entry = out["pipelines"]["slow-set-up"]
+    n = entry["samples"]
+    assert n == 251 and entry["cases"] == 3 and len(entry["runs_us"]) == 2 == len(entry["ratios"])
+    own = entry["own_us_per_sample"]
+    assert _positive(own) and own < 50.0  # the loop closure's timed loop: a few us per sample
+    burn = 1e6 * BURN_S / n
+    assert burn <= entry["in_sweep_us_per_sample"] <= burn + 1e6 * 0.02 / n + 50.0
+    assert entry["ratio"] == pytest.approx(entry["in_sweep_us_per_sample"] / own, rel=1e-12)
+    assert min(entry["ratios"]) > burn / own

@@ -1,6 +1,6 @@
 """Figure 19: how the cost of a path grows with its samples, per inverse pipeline (log-log), from the
 ``growth`` section of the bench run (``study.experiments.bench_growth``); beside the bench table, one
-paragraph with the bench's forward, closed-loop and memory figures."""
+paragraph with the bench's forward, closed-loop, memory and in-sweep figures."""
 
 from __future__ import annotations
 
@@ -42,7 +42,8 @@ def make(results: Path, out: Path) -> dict:
 
 
 def _paragraph(bench: dict) -> list[str]:
-    """One paragraph of the bench's other sections (forward, control, memory), when they are there."""
+    """One paragraph of the bench's other sections (forward, control, memory, a pipeline inside a sweep), when
+    they are there."""
     parts = []
     for section, entries, what in (("forward", "choices", "forward dynamics costs {} CPU s per simulated second at "
                                     "each engine's default step"),
@@ -55,6 +56,13 @@ def _paragraph(bench: dict) -> list[str]:
     memory = bench.get("memory", {})
     if "verdict" in memory:
         parts.append(f"in memory, {memory['verdict']}")
+    for name, entry in bench.get("growth", {}).get("in_sweep", {}).get("pipelines", {}).items():
+        parts.append(f"inside a sweep (its case beside the loop closure's on {entry['cases']} lines of "
+                     f"{entry['samples']} samples, less the loop closure's alone) `{name}` costs "
+                     f"{entry['in_sweep_us_per_sample']:.0f} CPU us per sample, its whole run and its share of the "
+                     f"sweep's machinery: {entry['ratio']:.2f} x its own timed loop ({entry['own_us_per_sample']:.0f} "
+                     f"us per sample; {min(entry['ratios']):.2f} to {max(entry['ratios']):.2f} x over "
+                     f"{entry['rounds']} rounds)")
     if not parts:
         return []
     return ["The same bench run, beyond the price per sample: " + "; ".join(parts) + ".", ""]
