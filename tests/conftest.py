@@ -81,9 +81,10 @@ XDIST_GROUPS = {
     "tests/report/test_html.py": "small-report",
 }
 #: Files whose module fixtures take a quarter of a second or more (measured: forward study 2.5 s, design jobs and
-#: store 0.6 s, control 0.3 s); each would be computed once per worker that runs one of the file's tests.
+#: store 0.6 s, control 0.3 s; the contract's comparisons, each pipeline on each path once for the file's two
+#: tests, 4.4 s for Exudyn's cycle alone); each would be computed once per worker that runs one of the file's tests.
 XDIST_OWN_GROUP = ("tests/experiments/test_forward_study.py", "tests/experiments/test_design_jobs.py",
-                   "tests/experiments/test_store.py", "tests/experiments/test_control.py")
+                   "tests/experiments/test_store.py", "tests/experiments/test_control.py", "tests/test_contract.py")
 
 
 #: In a worker, the longest units first (measured, seconds of one quiet worker): xdist hands units out in the

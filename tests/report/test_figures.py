@@ -90,14 +90,19 @@ def drawn(robot, tmp_path_factory, design_results, tiny_maps_results):
     out = tmp_path_factory.mktemp("figures")
     figures, close = {}, plt.close
     made = {}
+    from study.report.figures import anim_cycle
+
+    stride = anim_cycle.STRIDE
     try:
+        # the animation on every 100th sample of the cycle (6 frames, not 26: its frames are drawn alike)
+        anim_cycle.STRIDE = 100
         plt.close = lambda fig=None: figures.setdefault(current[0], fig)  # save() closes: keep it instead
         for name in FIGURES:
             current = [name]
             module = importlib.import_module(f"study.report.figures.{name}")
             made[name] = (module, module.make(results, out))
     finally:
-        plt.close = close
+        plt.close, anim_cycle.STRIDE = close, stride
     yield made, figures
     for fig in figures.values():
         plt.close(fig)
