@@ -18,9 +18,9 @@ PIPELINE_FOLDERS = sorted(p for p in (STUDY / "pipelines").iterdir()
                           if p.is_dir() and (p / "__init__.py").exists())
 
 #: The layers, lowest first: a module may import its own layer and those below, never one above.
-#: ``errors``, ``io``, ``paths``, ``provenance`` and ``blas`` are leaves: importable by all, importing none.
+#: ``errors``, ``io``, ``paths``, ``provenance``, ``blas`` and ``memo`` are leaves: importable by all, importing none.
 LAYERS = ("delta", "pipelines", "experiments", "report", "face")
-LEAVES = ("errors", "io", "paths", "provenance", "blas")
+LEAVES = ("errors", "io", "paths", "provenance", "blas", "memo")
 FACE = ("api", "cli", "__init__", "__main__")
 
 
@@ -117,7 +117,7 @@ def test_the_layer_rule_sees_an_upward_import(tmp_path):
 
 #: Test files of the face and the leaves stay at the top of tests/, beside the shared helpers.
 TOP_LEVEL_TESTS = {"test_api.py", "test_cli.py", "test_contract.py", "test_examples.py", "test_io.py",
-                   "test_layout.py", "test_makefile.py"}
+                   "test_layout.py", "test_makefile.py", "test_memo.py"}
 
 
 def test_tests_mirror_the_packages():

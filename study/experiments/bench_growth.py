@@ -389,7 +389,7 @@ def in_sweep_cost(robot: Robot, pipelines=IN_SWEEP_PIPELINES, paths: int = IN_SW
     def cpu(choices, k0):
         todo = build_cases([PipelineChoice.parse(c) for c in choices],
                            [PathSpec(plan=(360.0 * k / paths + k0) % 360.0, elevation=45.0) for k in range(paths)])
-        execute._references.clear()
+        execute.forget_references()
         forget_conditioning()
         with tempfile.TemporaryDirectory(prefix="bench-in-sweep-") as folder:
             start = time.process_time()

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import importlib
 import json
-from collections import OrderedDict
 
 import numpy as np
 
 from study.delta import kinematics
 from study.errors import VariantError
 from study.delta.kinematics import PathConditioning, check_reachable
+from study.memo import Recent
 from study.delta.robot import Robot
 from study.pipelines.result import PipelineResult
 from study.pipelines.spec import PipelineSpec
@@ -116,8 +116,7 @@ def run_pipeline(name: str, robot: Robot, trajectory: Trajectory, variant: dict[
 
 #: The conditioning of the last few paths checked (``_conditioning``): every pipeline of a sweep's path,
 #: the reference first, runs on the same trajectory, and ``check_reachable`` costs ~2 ms a 251-sample path.
-_CONDITIONING: OrderedDict = OrderedDict()
-CONDITIONING_KEPT = 8
+_CONDITIONING = Recent(8)
 
 
 def _conditioning(robot: Robot, trajectory: Trajectory) -> PathConditioning:
@@ -127,14 +126,7 @@ def _conditioning(robot: Robot, trajectory: Trajectory) -> PathConditioning:
     key = (json.dumps(robot.to_dict(), sort_keys=True, default=str), kinematics.COND_LIMIT, kinematics.COND_FLAG,
            *((a.shape, a.tobytes()) for a in map(np.ascontiguousarray, (trajectory.t, trajectory.position,
                                                                         trajectory.velocity))))
-    if key in _CONDITIONING:
-        _CONDITIONING.move_to_end(key)
-        return _CONDITIONING[key]
-    conditioning = check_reachable(robot, trajectory)
-    _CONDITIONING[key] = conditioning
-    while len(_CONDITIONING) > CONDITIONING_KEPT:
-        _CONDITIONING.popitem(last=False)
-    return conditioning
+    return _CONDITIONING.get(key, lambda: check_reachable(robot, trajectory))
 
 
 def forget_conditioning() -> None:

@@ -31,7 +31,7 @@ from study.provenance import CORE_PACKAGES, package_versions
 #: keeps every cached and stored case.
 CORE_SOURCES = ("study/delta/robot.py", "study/delta/trajectory.py", "study/delta/kinematics.py", "study/pipelines/__init__.py",
                 "study/pipelines/spec.py", "study/experiments/cases.py", "study/pipelines/result.py", "study/experiments/metrics.py",
-                "study/experiments/compare.py", "study/experiments/sweep/execute.py")
+                "study/experiments/compare.py", "study/experiments/sweep/execute.py", "study/memo.py")
 
 
 def _source_files(entry: str, root: Path) -> list[tuple[str, Path]]:

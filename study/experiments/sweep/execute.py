@@ -8,7 +8,6 @@ import json
 import os
 import sys
 import time
-from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -21,6 +20,7 @@ from study.experiments.cases import Case
 from study.experiments.compare import REFERENCE_QUANTITIES, RUN_COLUMNS, compare, reference_run
 from study.experiments.metrics import METRIC_COLUMNS
 from study.experiments.workers import worker_pool
+from study.memo import Recent
 
 
 #: Per-chain metric columns after the case's own columns (``Case.columns``) and ``chain``.
@@ -50,27 +50,29 @@ def robot_of(case: Case, robots: Mapping[str, Robot]) -> Robot:
 #: path (every pipeline and variant of one path, then the next), so a worker meets the same path several
 #: times in a row; the reference was ~16 ms of a cheap case's ~25 ms.
 REFERENCES_KEPT = 4
-_references: OrderedDict = OrderedDict()
+_references = Recent(REFERENCES_KEPT)
 
 
 def _shared_reference(case: Case, robot: Robot):
     """The trajectory of ``case`` on ``robot`` and the reference run on it, computed once per path and robot
     (its parameters, payload included) in this process. Their arrays are made read-only: a pipeline that
     wrote into a shared array would fail loudly instead of changing another case's reference."""
-    key = (json.dumps(robot.to_dict(), sort_keys=True, default=str), repr(case.path))
-    if key in _references:
-        _references.move_to_end(key)
-        return _references[key]
-    trajectory = case.trajectory(robot)
-    reference = reference_run(robot, trajectory)
-    for shared in (trajectory, reference):
-        for value in vars(shared).values():
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
-    _references[key] = (trajectory, reference)
-    while len(_references) > REFERENCES_KEPT:
-        _references.popitem(last=False)
-    return trajectory, reference
+    def compute():
+        trajectory = case.trajectory(robot)
+        reference = reference_run(robot, trajectory)
+        for shared in (trajectory, reference):
+            for value in vars(shared).values():
+                if isinstance(value, np.ndarray):
+                    value.flags.writeable = False
+        return trajectory, reference
+
+    return _references.get((json.dumps(robot.to_dict(), sort_keys=True, default=str), repr(case.path)), compute)
+
+
+def forget_references() -> None:
+    """Forget the remembered paths' references (``_shared_reference``): the next case of any path runs its
+    reference anew, as the first case of a sweep does (the bench's measures of whole sweeps)."""
+    _references.clear()
 
 
 def run_case(case: Case, robot: Robot) -> CaseOutput:
