@@ -24,6 +24,7 @@ and ``growth``); every part is measured in the same run, BLAS on one thread (as 
 
 from __future__ import annotations
 
+import gc
 import math
 import statistics
 import tempfile
@@ -200,6 +201,11 @@ def _peak(name: str, robot: Robot, spec: PathSpec) -> tuple[int, int, int]:
     from study.pipelines import forget_conditioning, run_pipeline
 
     forget_conditioning()  # the run's reachability check counted, as on a path of its own
+    # The collector off while traced (garbage of earlier work collected first): a collection falling inside
+    # one run and not the other moved a peak by ~2 kB, 3.6 B per sample of the slope between two lengths.
+    collecting = gc.isenabled()
+    gc.collect()
+    gc.disable()
     tracemalloc.start()
     try:
         trajectory = spec.trajectory(robot)
@@ -207,6 +213,8 @@ def _peak(name: str, robot: Robot, spec: PathSpec) -> tuple[int, int, int]:
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
+        if collecting:
+            gc.enable()
     return trajectory.n, peak, _result_bytes(result)
 
 

@@ -61,26 +61,40 @@ def test_forward_and_control_per_simulated_second(robot, monkeypatch):
 BALLAST_DOUBLES = 100  # per sample: 800 bytes held through the whole run
 
 
-@pytest.fixture
-def ballast():
-    """A pipeline that is the loop closure plus an (n, 100) float array allocated before its run and kept in
-    its result: its memory per sample is the loop closure's plus 800 bytes, known in advance."""
+def _loop_closure_with(name: str, before, colour: str):
+    """Register pipeline ``name``: the loop closure, with ``before(trajectory)`` run first and its array (if
+    any) kept in the result's extra; a context that unregisters it."""
+    from contextlib import contextmanager
+
     from study.pipelines import loop_closure
     from study.pipelines.spec import PipelineSpec, absolute
 
     def run(robot, trajectory, variant, options=None):
-        extra = np.ones((trajectory.n, BALLAST_DOUBLES))
+        kept = before(trajectory)
         result = loop_closure.run(robot, trajectory, {})
-        result.pipeline, result.variant = "ballast", dict(variant)
-        result.extra["ballast"] = extra
+        result.pipeline, result.variant = name, dict(variant)
+        if kept is not None:
+            result.extra[name] = kept
         return result
 
-    pipelines.register(PipelineSpec(name="ballast", run=run, variants={"load": ("on",)},
-                                    tolerances=lambda variant: absolute(theta=1e-12, omega=1e-11),
-                                    label="ballast", colour="tab:cyan", summary="a test's ballast",
-                                    sources=(__file__,)))
-    yield
-    pipelines.unregister("ballast")
+    @contextmanager
+    def registered():
+        pipelines.register(PipelineSpec(name=name, run=run, variants={"load": ("on",)},
+                                        tolerances=lambda variant: absolute(theta=1e-12, omega=1e-11),
+                                        label=name, colour=colour, summary=f"a test's {name}", sources=(__file__,)))
+        try:
+            yield
+        finally:
+            pipelines.unregister(name)
+    return registered()
+
+
+@pytest.fixture
+def ballast():
+    """A pipeline that is the loop closure plus an (n, 100) float array allocated before its run and kept in
+    its result: its memory per sample is the loop closure's plus 800 bytes, known in advance."""
+    with _loop_closure_with("ballast", lambda trajectory: np.ones((trajectory.n, BALLAST_DOUBLES)), "tab:cyan"):
+        yield
 
 
 def test_memory_per_sample_against_a_known_allocation(robot, ballast):
@@ -181,23 +195,13 @@ def slow_setup():
     """The loop closure plus BURN_S of CPU spent before its run, outside the timer its us_per_sample reads."""
     import time
 
-    from study.pipelines import loop_closure
-    from study.pipelines.spec import PipelineSpec, absolute
-
-    def run(robot, trajectory, variant, options=None):
+    def burn(trajectory):
         start = time.process_time()
         while time.process_time() - start < BURN_S:
             pass
-        result = loop_closure.run(robot, trajectory, {})
-        result.pipeline, result.variant = "slow-set-up", dict(variant)
-        return result
 
-    pipelines.register(PipelineSpec(name="slow-set-up", run=run, variants={"load": ("on",)},
-                                    tolerances=lambda variant: absolute(theta=1e-12, omega=1e-11),
-                                    label="slow set-up", colour="tab:olive", summary="a test's slow set-up",
-                                    sources=(__file__,)))
-    yield
-    pipelines.unregister("slow-set-up")
+    with _loop_closure_with("slow-set-up", burn, "tab:olive"):
+        yield
 
 
 def test_in_sweep_cost_counts_what_a_case_costs_outside_its_timer(robot, slow_setup):
