@@ -201,10 +201,10 @@ def _peak(name: str, robot: Robot, spec: PathSpec) -> tuple[int, int, int]:
     from study.pipelines import forget_conditioning, run_pipeline
 
     forget_conditioning()  # the run's reachability check counted, as on a path of its own
-    # The collector off while traced (garbage of earlier work collected first): a collection falling inside
-    # one run and not the other moved a peak by ~2 kB, 3.6 B per sample of the slope between two lengths.
+    # The collector off while traced: a collection falling inside one run and not the other moved a peak by
+    # ~2 kB, 3.6 B per sample of the slope between two lengths (tracemalloc counts only the blocks allocated
+    # after it starts, so earlier garbage need not be collected first: 0.2 s a collection in a test process)
     collecting = gc.isenabled()
-    gc.collect()
     gc.disable()
     tracemalloc.start()
     try:
