@@ -279,10 +279,11 @@ def _step_store(args):
 
 def _taken(note) -> str:
     """The words a command prints after its output folder: computed here, or taken from the store."""
+    from study.experiments.step_store import computed_date
+
     if note is None:
         return ""
-    computed = note.get("computed") or {}
-    return f" (taken from the step store {note['taken_from']}: computed {computed.get('date', '?')} by this code)"
+    return f" (taken from the step store {note['taken_from']}: computed {computed_date(note)} by this code)"
 
 
 def _floats(flag: str, text: str) -> tuple[float, ...]:

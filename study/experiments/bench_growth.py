@@ -334,25 +334,33 @@ def sample_growth(robot: Robot, names: list[str], seconds: float = GROWTH_SECOND
                     f"predicted CPU exceeds {GROWTH_RUN_BUDGET_S:g} s", "pipelines": entries}
 
 
-def case_growth(robot: Robot, counts=CASE_COUNTS, pipelines=CASE_PIPELINES, rounds: int | None = None) -> dict:
-    """CPU and wall seconds of ``sweep`` (jobs 1, a fresh temporary folder each: no case cached) over each
-    count of cases of ``pipelines``, and the fitted exponents of both against the cases."""
+def _timed_sweep(robot: Robot, choices: list[PipelineChoice], paths: list[PathSpec]):
+    """(cases, CPU s, wall s, the SweepResult) of ``sweep`` over ``choices`` on ``paths``: jobs 1, a fresh
+    temporary folder, and nothing remembered from earlier sweeps of this process (the executor's shared
+    references, the path checks), so that every case is computed as in a sweep of its own."""
     from study.experiments.cases import build_cases
-    from study.experiments.sweep import sweep
+    from study.experiments.sweep import execute, sweep
+    from study.pipelines import forget_conditioning
 
+    todo = build_cases(choices, paths)
+    execute.forget_references()
+    forget_conditioning()
+    with tempfile.TemporaryDirectory(prefix="bench-sweep-") as folder:
+        cpu, wall = time.process_time(), time.perf_counter()
+        result = sweep(todo, robot, folder, jobs=1, progress=False)
+        return len(todo), time.process_time() - cpu, time.perf_counter() - wall, result
+
+
+def case_growth(robot: Robot, counts=CASE_COUNTS, pipelines=CASE_PIPELINES, rounds: int | None = None) -> dict:
+    """CPU and wall seconds of ``sweep`` (``_timed_sweep``: nothing cached) over each count of cases of
+    ``pipelines``, and the fitted exponents of both against the cases."""
     choices = [PipelineChoice.parse(p) for p in pipelines]
 
-    def cases(n):
-        per = max(1, n // len(choices))
-        return build_cases(choices, [PathSpec(plan=360.0 * k / per, elevation=45.0, duration=GROWTH_SECONDS)
-                                     for k in range(per)])
-
     def timed(n):
-        with tempfile.TemporaryDirectory(prefix="bench-sweep-") as folder:
-            todo = cases(n)
-            cpu, wall = time.process_time(), time.perf_counter()
-            result = sweep(todo, robot, folder, jobs=1, progress=False)
-            return len(todo), time.process_time() - cpu, time.perf_counter() - wall, result.n_failed
+        per = max(1, n // len(choices))
+        cases, cpu, wall, result = _timed_sweep(robot, choices, [
+            PathSpec(plan=360.0 * k / per, elevation=45.0, duration=GROWTH_SECONDS) for k in range(per)])
+        return cases, cpu, wall, result.n_failed
 
     timed(len(choices))  # untimed: imports and the sweep's own first-use costs
     sizes = (len(choices), *counts)  # the first: the fixed part, a sweep of one case per pipeline
@@ -369,7 +377,8 @@ def case_growth(robot: Robot, counts=CASE_COUNTS, pipelines=CASE_PIPELINES, roun
             "fixed_cpu_s": fixed[1], "fixed_cases": fixed[0], "growing_cpu_s": growing, "wall_s": wall,
             "failed": failed, "slope": slope, "superlinear": bool(slope is not None and slope > SUPERLINEAR),
             "superlinear_above": SUPERLINEAR,
-            "note": f"study.experiments.sweep.sweep, jobs 1, a fresh temporary folder per sweep (nothing cached), "
+            "note": f"study.experiments.sweep.sweep, jobs 1, a fresh temporary folder per sweep (nothing cached or "
+                    f"remembered), "
                     f"half the cases each pipeline on the first {GROWTH_SECONDS} s of lines at elevation 45 deg, "
                     f"the least of {rounds} rounds per count (CPU and wall apart); growing_cpu_s = cpu_s - fixed_cpu_s (a sweep of {fixed[0]} cases); "
                     f"slope: least-squares exponent of growing_cpu_s against cases (log-log)"}
@@ -380,29 +389,22 @@ def in_sweep_cost(robot: Robot, pipelines=IN_SWEEP_PIPELINES, paths: int = IN_SW
     """What a case of each pipeline of ``pipelines`` (default variant) costs inside a sweep, per sample,
     against the pipeline's own per-sample figure (the bench's: its timed loop, ``solve_seconds`` / samples).
 
-    Per round, two sweeps (jobs 1, fresh folders, nothing cached, the remembered references and path checks
-    forgotten first) on the same ``paths`` lines: the loop closure alone, and the pipeline beside it, as in
-    the report's grid (the reference run once per path, shared). The difference of their CPU seconds over
+    Per round, two sweeps (``_timed_sweep``: nothing cached or remembered) on the same ``paths`` lines: the
+    loop closure alone, and the pipeline beside it, as in the report's grid (the reference run once per path,
+    shared). The difference of their CPU seconds over
     the pipeline's samples is its marginal cost in the sweep: its whole run (model set-up, accuracy
     indicator, status) and its share of the sweep's machinery (metrics, samples table, case files, keys).
     ``own_us_per_sample`` is the median of the pipeline's own timer over the same cases (their
     ``us_per_sample`` metric); ``ratio`` the median marginal over it, with the ratios of every round."""
-    from study.experiments.cases import build_cases
-    from study.experiments.sweep import execute, sweep
-    from study.pipelines import REFERENCE, forget_conditioning
+    from study.pipelines import REFERENCE
 
     rounds = rounds or IN_SWEEP_ROUNDS
     samples = PathSpec(elevation=45.0).trajectory(robot).n  # every line of the measure has as many
 
     def cpu(choices, k0):
-        todo = build_cases([PipelineChoice.parse(c) for c in choices],
-                           [PathSpec(plan=(360.0 * k / paths + k0) % 360.0, elevation=45.0) for k in range(paths)])
-        execute.forget_references()
-        forget_conditioning()
-        with tempfile.TemporaryDirectory(prefix="bench-in-sweep-") as folder:
-            start = time.process_time()
-            result = sweep(todo, robot, folder, jobs=1, progress=False)
-            return time.process_time() - start, result.metrics
+        _, seconds, _, result = _timed_sweep(robot, [PipelineChoice.parse(c) for c in choices], [
+            PathSpec(plan=(360.0 * k / paths + k0) % 360.0, elevation=45.0) for k in range(paths)])
+        return seconds, result.metrics
 
     entries = {}
     for name in pipelines:

@@ -24,16 +24,17 @@ from __future__ import annotations
 
 import gzip
 import hashlib
-import zlib
 import json
 import os
 import platform
 import shutil
 import tempfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 from study.errors import StudyError
+from study.experiments.sweep.cache import source_files
 from study.io import atomic_paths, check_output, dump_json, read_bounded_bytes
 from study.paths import ROOT
 from study.provenance import package_versions, provenance
@@ -43,25 +44,14 @@ from study.provenance import package_versions, provenance
 #: ``make report`` passes it (a test reads the Makefile); the report says of each where its files came from.
 STEPS = {"maps": "maps", "paper": "paper", "convergence": "convergence", "design": "design",
          "forward": "forward"}
-#: The study's code a step may run, as folders relative to the project; ``NOT_INPUTS`` are left out.
+#: The study's code a step may run, as folders relative to the project (their ``sweep.cache.SOURCE_SUFFIXES``
+#: files); ``NOT_INPUTS`` are left out.
 STEP_SOURCES = ("study", "models")
 NOT_INPUTS = ("study/report/",)
-SOURCE_SUFFIXES = (".py", ".toml", ".xml")
 #: The name of the record each stored step holds and of the note a taken step leaves beside its files.
 RECORD, TAKEN = "step.json", "taken.json"
 #: Bounds on what is read from the store (the paper step's files are ~18 MB, ~5 MB compressed).
 MAX_STEP_BYTES = 128 * 2**20
-
-
-def _sources(root: Path) -> list[tuple[str, Path]]:
-    out = []
-    for entry in STEP_SOURCES:
-        for f in sorted((root / entry).rglob("*")):
-            name = f.relative_to(root).as_posix()
-            if f.is_file() and f.suffix in SOURCE_SUFFIXES and "__pycache__" not in f.parts \
-                    and not name.startswith(NOT_INPUTS):
-                out.append((name, f))
-    return out
 
 
 def step_key(step: str, inputs: dict, root: Path = ROOT) -> str:
@@ -71,7 +61,9 @@ def step_key(step: str, inputs: dict, root: Path = ROOT) -> str:
     h = hashlib.sha256(json.dumps({"step": step, "inputs": inputs, "packages": package_versions(study_packages()),
                                    "python": ".".join(platform.python_version_tuple()[:2])},
                                   sort_keys=True, default=str).encode())
-    for name, file in _sources(Path(root)):
+    sources = ((name, file) for entry in STEP_SOURCES for name, file in source_files(entry, Path(root))
+               if not name.startswith(NOT_INPUTS))
+    for name, file in sources:
         h.update(name.encode())
         h.update(hashlib.sha256(file.read_bytes()).digest())
     return h.hexdigest()[:20]
@@ -213,6 +205,11 @@ def step_folders(results: Path, step: str) -> list[Path]:
     if step == "maps":
         return sorted(p for p in folder.glob("*") if p.is_dir())
     return [folder]
+
+
+def computed_date(note: dict) -> str:
+    """When the stored step a taken ``note`` names was computed (ISO date and time; ``?`` when unknown)."""
+    return str((note.get("computed") or {}).get("date", "?"))
 
 
 def taken_note(out: Path) -> dict | None:

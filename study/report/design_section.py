@@ -12,7 +12,7 @@ import pandas as pd
 from study.experiments.design import STATED_MODEL
 from study.experiments.design_study import (EXACT_REL, MASSES_OFF, MASSES_RIGHT, DesignData, display,
                                             error_ranges, side)
-from study.experiments.step_store import taken_note
+from study.experiments.step_store import computed_date, taken_note
 from study.paths import ResultsDir
 
 #: The figures of the section, by module name.
@@ -259,7 +259,7 @@ def section(results: Path, figures: dict) -> list[str]:
            + ", cut to keep the step within a minute of CPU.")
     # its own line: a time, which the stale check leaves out (study.report.stale.TIMING)
     taken = taken_note(ResultsDir(Path(results)).design.root)
-    when = (f" when it was computed ({(taken.get('computed') or {}).get('date', '?')[:10]}; this report took its tables "
+    when = (f" when it was computed ({computed_date(taken)[:10]}; this report took its tables "
             "from the step store)" if taken else "")
     cost = (f"The step took {sum(cpu.values()):.0f} CPU seconds (" + ", ".join(f"{k} {v:.0f}" for k, v in cpu.items())
             + f"){when}.")

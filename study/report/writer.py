@@ -26,7 +26,7 @@ import pandas as pd
 from study.delta.library import resolve
 from study.experiments.cases import N_CHAINS, PipelineChoice
 from study.experiments.design import STATED_MODEL, TABLE1_CHOICES, TYPICAL, TYPICAL_RAW
-from study.experiments.step_store import step_folders, taken_note
+from study.experiments.step_store import computed_date, step_folders, taken_note
 from study.io import VARIANT_PREFIX, atomic_path, read_metrics
 from study.paths import REPORT, RESULTS, ReportDir, ResultsDir
 from study.pipelines import get_spec, study_packages
@@ -458,7 +458,7 @@ def _source(results: Path, step: str) -> str:
     taken = [(name, note) for name, note in taken if note is not None]
     if not taken:
         return "computed in this run"
-    dates = sorted({str((note.get("computed") or {}).get("date", "?"))[:10] for _, note in taken})
+    dates = sorted({computed_date(note)[:10] for _, note in taken})
     what = f" ({', '.join(name for name, _ in taken)})" if step == "maps" else ""
     return f"taken from the step store{what}: computed {', '.join(dates)} by this code"
 

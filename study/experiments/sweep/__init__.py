@@ -296,6 +296,10 @@ def _sweep_in(folder, plan, robots, fingerprints, jobs, scheduler, progress, opt
         # key -> the metrics of a case run here: used as they are, not read back from its cache file (~15 ms
         # a case); the table is the same bytes and frame as one built from the files (test_sweep.py checks it)
         computed = {}
+
+        def local_rows(k):  # a case of this folder: run here, or read from its cache file
+            return computed[k] if k in computed else read_metrics(entries[k].metrics)
+
         with closing(run_cases(todo, robots, jobs, scheduler)) as finished:  # closed: its workers stop
             for key, output in finished:
                 CacheEntry(folder.cases, key).store(output)
@@ -307,8 +311,7 @@ def _sweep_in(folder, plan, robots, fingerprints, jobs, scheduler, progress, opt
         bar.close()
         if plan.checked:
             # the store vouches for its cases only as far as a recomputation agrees with it
-            fresh = _metrics_frame([computed[k] if k in computed else read_metrics(entries[k].metrics)
-                                    for k in plan.checked])
+            fresh = _metrics_frame([local_rows(k) for k in plan.checked])
             kept = _metrics_frame([plan.store.metrics[k] for k in plan.checked])
             problem = disagreement(fresh, kept, BASELINE.root / SPREAD_FILE)
             if problem:
@@ -339,8 +342,7 @@ def _sweep_in(folder, plan, robots, fingerprints, jobs, scheduler, progress, opt
         folder.manifest.unlink(missing_ok=True)
         remove_irregular((*folder.aggregates, folder.samples))
         local = [entries[k] for k in keyed if k not in plan.restored]
-        metrics = _metrics_frame([plan.store.metrics[k] if k in plan.restored else
-                                  computed[k] if k in computed else read_metrics(entries[k].metrics) for k in keyed])
+        metrics = _metrics_frame([plan.store.metrics[k] if k in plan.restored else local_rows(k) for k in keyed])
         v_cols = variant_columns(metrics.columns)
         write_csv(metrics, folder.metrics)
         tables = {"metrics.csv": {"rows": len(metrics)}}

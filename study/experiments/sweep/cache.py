@@ -34,15 +34,20 @@ CORE_SOURCES = ("study/delta/robot.py", "study/delta/trajectory.py", "study/delt
                 "study/experiments/compare.py", "study/experiments/sweep/execute.py", "study/memo.py")
 
 
-def _source_files(entry: str, root: Path) -> list[tuple[str, Path]]:
-    """The files of one declared source (a file or a folder, relative to ``root`` unless absolute), each
-    with the name it is hashed under: its path relative to ``root`` (POSIX separators), so that the same
-    tree gives the same name in every clone; a file outside the tree is named relative to its entry."""
+#: The files of a source folder that count as its code (modules, robot files, MJCF models).
+SOURCE_SUFFIXES = (".py", ".toml", ".xml")
+
+
+def source_files(entry: str, root: Path) -> list[tuple[str, Path]]:
+    """The files of one declared source (a file or a folder, relative to ``root`` unless absolute; of a
+    folder those ending in ``SOURCE_SUFFIXES``), each with the name it is hashed under: its path relative to
+    ``root`` (POSIX separators), so that the same tree gives the same name in every clone; a file outside the
+    tree is named relative to its entry. The case keys' sources and the step store's."""
     path = Path(entry) if Path(entry).is_absolute() else root / entry
     files = sorted(path.rglob("*")) if path.is_dir() else [path]
     out = []
     for f in files:
-        if not (f.is_file() and f.suffix in {".py", ".toml", ".xml"}):
+        if not (f.is_file() and f.suffix in SOURCE_SUFFIXES):
             continue
         try:
             name = f.relative_to(root).as_posix()
@@ -61,7 +66,7 @@ def code_fingerprint(pipeline: str, root: Path = ROOT) -> str:
     packages = sorted({*CORE_PACKAGES, *(p for s in specs for p in s.packages)})
     h = hashlib.sha256(json.dumps(package_versions(packages), sort_keys=True).encode())
     for entry in dict.fromkeys([*CORE_SOURCES, *(e for s in specs for e in s.sources)]):
-        for name, file in _source_files(entry, Path(root)):
+        for name, file in source_files(entry, Path(root)):
             h.update(name.encode())
             h.update(file.read_bytes())
     return h.hexdigest()[:16]
