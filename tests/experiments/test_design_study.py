@@ -208,17 +208,19 @@ def test_missing_results(tmp_path):
     assert "Not run" in "\n".join(design_section.section(tmp_path, {}))
 
 
-def test_figures(small, tmp_path):
-    from study.report.figures import fig15_mass_sensitivity, fig16_tracking
+def test_figures(small, written_report):
+    """Figures 15 and 16 as the session's report drew them (tests/conftest.py: its small study holds a copy of
+    this design study)."""
+    folder, made, _ = written_report
     results, data, _ = small
     drawn = {}
-    for module, name in ((fig15_mass_sensitivity, "fig15_mass_sensitivity"), (fig16_tracking, "fig16_tracking")):
-        made = drawn[name] = module.make(results, tmp_path)
-        assert (tmp_path / f"{name}.png").stat().st_size > 0
-        text = module.caption(made)
+    for name in ("fig15_mass_sensitivity", "fig16_tracking"):
+        module, drawn[name] = made[name]
+        assert (folder / "figures" / f"{name}.png").stat().st_size > 0
+        text = module.caption(drawn[name])
         assert text.startswith("**Figure") and len(text.split()) <= 60
-        assert isinstance(made["table"], pd.DataFrame) and len(made["table"]) > 0
-        assert module.table(made) == made["table"].to_dict("records")
+        assert isinstance(drawn[name]["table"], pd.DataFrame) and len(drawn[name]["table"]) > 0
+        assert module.table(drawn[name]) == drawn[name]["table"].to_dict("records")
     # Figure 16's table: the reference plant's numbers, in mm
     made = drawn["fig16_tracking"]
     row = made["table"].set_index("model").loc["none (PD only)"]

@@ -113,18 +113,20 @@ def test_compute_maps_writes_tidy_tables_and_a_manifest(tiny_maps):
     assert row.rel_omega_error == pytest.approx(rel.max(), rel=1e-9)
 
 
-def test_figures_read_the_maps_and_quote_them(tiny_maps, tmp_path):
-    from study.report.figures import fig9_workspace, fig14_deviation_map
+def test_figures_read_the_maps_and_quote_them(tiny_maps, written_report):
+    # Figures 9 and 14 as the session's report drew them (tests/conftest.py: its small study holds a copy of
+    # these maps), against the maps' own tables
+    folder, made, _ = written_report
+    fig9_workspace, data = made["fig9_workspace"]
+    fig14_deviation_map, data10 = made["fig14_deviation_map"]
     results, _ = tiny_maps
-    data = fig9_workspace.make(results, tmp_path / "figures")
     workspace = pd.read_csv(maps_dir(results, "d3s800").workspace)
     inside = workspace[(workspace.slice == "horizontal") & workspace.reachable]
     summary = data["robots"]["d3s800"]["slices"]["horizontal"]
     assert summary["cond_max"] == inside.cond.max() and summary["reachable_points"] == len(inside)
     assert f"{summary['cond_min']:.3g}" in str(fig9_workspace.table(data))
-    data10 = fig14_deviation_map.make(results, tmp_path / "figures")
     deviation = pd.read_csv(maps_dir(results, "d3s800").deviation)
     worst = deviation[deviation.slice == "horizontal"].rel_omega_error.max()
     assert data10["robots"]["d3s800"]["slices"]["horizontal"]["rel_max"] == worst
     assert {"D3S-800"} == {row["robot"] for row in fig14_deviation_map.table(data10)}
-    assert all((tmp_path / "figures" / f"{n}.png").is_file() for n in ("fig9_workspace", "fig14_deviation_map"))
+    assert all((folder / "figures" / f"{n}.png").is_file() for n in ("fig9_workspace", "fig14_deviation_map"))

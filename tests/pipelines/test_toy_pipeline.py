@@ -60,11 +60,11 @@ def toy(tmp_path):
 
 
 def test_toy_pipeline_through_sweep_regress_and_report(robot, tmp_path, toy, monkeypatch):
-    # The report's animation (the reference robot through the cycle; no pipeline's rows in it) in a frame
-    # every 250 samples instead of 20: 4 frames of the 0.5 s cycle, not 27 (~5 s of the report's ~15 s). The
-    # full animation is drawn by tests/report (test_figures.py and the session's report).
-    from study.report.figures import anim_cycle
-    monkeypatch.setattr(anim_cycle, "STRIDE", 250)
+    # The report drawn with the two figures that draw whatever pipelines a sweep and the paper path ran (Figures 2
+    # and 5: the toy is in both); every other figure draws a fixed set of study choices, the toy in none, and
+    # they are most of the report's time (tests/report draws and checks them all).
+    from study.report import figures
+    monkeypatch.setattr(figures, "FIGURES", ("fig2_arm_rates", "fig5_deviation"))
     choices = [PipelineChoice.parse(c) for c in ("loop-closure", "simplified", "toy", "toy:offset=small")]
     results = tmp_path / "results"
     cases = build_cases(choices, line_paths([30.0, 45.0], [45.0], duration=0.02))
@@ -87,6 +87,10 @@ def test_toy_pipeline_through_sweep_regress_and_report(robot, tmp_path, toy, mon
                      cycle_choices=SMALL_CYCLE)
     text = write_report(results, tmp_path / "report").read_text()
     assert "| toy offset=small | 1 |" in text
+    for name, labels in (("fig2_arm_rates", ("toy",)), ("fig5_deviation", ("toy", "toy offset=small"))):
+        assert (tmp_path / "report" / "figures" / f"{name}.png").exists()  # drawn, the toy in its table
+        caption_and_table = text.split(f"(figures/{name}.png)", 1)[1].split("\n## ", 1)[0].split("![", 1)[0]
+        assert all(f"\n| {label} | " in caption_and_table for label in labels), name
 
 
 def test_toy_cache_key_follows_its_source(tmp_path, toy):

@@ -1,111 +1,33 @@
-"""Every figure a designer reads: on small results that hold every figure's inputs, each figure's legend
-lies outside every axes (their data area, tick labels and axis labels), titles do not collide, no two
-series in one figure share a colour, each series' colour and marker is its pipeline-variant's for the whole
-study, quantities a variant takes from the reference are not drawn, and every caption is at most 60 words
-with the numbers in a table under it."""
+"""Every figure a designer reads, as the report draws it from the session's small study (which holds every
+figure's inputs): each figure's legend lies outside every axes (their data area, tick labels and axis labels),
+titles do not collide, no two series in one figure share a colour, each series' colour and marker is its
+pipeline-variant's for the whole study, quantities a variant takes from the reference are not drawn, and every
+caption is at most 60 words with the numbers in a table under it."""
 
 from __future__ import annotations
 
-import importlib
 import itertools
-import json
 import re
-import shutil
 
 import matplotlib
 import matplotlib.colors
-import matplotlib.pyplot as plt
 import pytest
 from matplotlib.collections import QuadMesh
 
-from study.experiments import convergence as convergence_step
-from study.experiments.bench import bench
-from study.experiments.cases import PipelineChoice, build_cases, line_paths
+from study.experiments.cases import PipelineChoice
 from study.experiments.design import STUDY_CHOICES, TORQUE_CHOICES
-from study.experiments.forward_study import write_forward_study
-from study.experiments.maps import MapOptions
-from study.experiments.paper_path import CYCLE_CHOICES, PAPER_PATH_CHOICES, write_paper_data
-from study.experiments.sweep import sweep
-from study.io import write_csv
-from study.delta.trajectory import PathSpec
-from study.paths import ResultsDir, maps_dir
+from study.experiments.paper_path import CYCLE_CHOICES, PAPER_PATH_CHOICES
 from study.pipelines import get_spec, pipeline_names
 from study.report.figures import FIGURES, table_markdown
 
-#: Small but complete: two elevations (Figure 8), cycloidal lines and cycles with and without payload
-#: (Figures 11 and 13), the torque pipelines including the two that take the kinematics from the closed form
-#: (Figures 10-13), and 0.03 s paths (30 samples) so the sweep takes seconds.
-SWEEP_CHOICES = ("loop-closure", "simplified", "simplified:position=integrate,solver=lu", "mujoco")
-TORQUE_SMALL = ("loop-closure", "simplified", "lumped-mass", "lumped-mass:split=two-thirds",
-                "mujoco:drive=arms,method=projected")
-PAPER_SMALL = ("loop-closure", "simplified", "simplified:orientation=euler313,solver=lstsq",
-               "simplified:orientation=euler313,solver=linsolve", "simplified:flarm=azimuth,solver=lstsq")
-CYCLE_SMALL = ("loop-closure", "simplified", "lumped-mass", "lumped-mass:split=two-thirds",
-               "mujoco:drive=arms,method=projected")
-TINY_MAPS = MapOptions(points=9, deviation_points=3, prepass_points=61, height_points=60)
 MAX_CAPTION_WORDS = 60
 
 
-def build_small_results(robot, results, design, maps):
-    """Every input of every figure, small: sweep, paper path and cycle, maps (copied from the results folder
-    ``maps``, on TINY_MAPS), dt convergence, a bench, the design study (copied from the results folder ``design``)
-    and the forward study."""
-    parse = PipelineChoice.parse
-    cases = build_cases([parse(c) for c in SWEEP_CHOICES], line_paths([30.0, 45.0], [20.0, 45.0], duration=0.03))
-    cases += build_cases([parse(c) for c in TORQUE_SMALL],
-                         [*line_paths([30.0, 45.0], [45.0], law="cycloidal", distance=0.02, duration=0.03),
-                          PathSpec(kind="cycle", law="cycloidal", duration=0.5, dt=0.01)],
-                         ("",), (0.0, 2.0))
-    sweep(cases, robot, results / "sweep", progress=False)
-    write_paper_data(robot, results / "paper", choices=PAPER_SMALL, cycle_choices=CYCLE_SMALL)
-    shutil.copytree(maps_dir(maps, "d3s800").root, maps_dir(results, "d3s800").root)  # the session's tiny maps
-    table = convergence_step.convergence(robot, choices=("simplified:position=integrate,solver=lu",),
-                                         dts=(5e-3, 2.5e-3))
-    folder = ResultsDir(results).convergence
-    folder.root.mkdir(parents=True, exist_ok=True)
-    write_csv(table, folder.table)
-    short = PathSpec(duration=0.01).trajectory(robot)
-    timing = bench(robot, short, ["loop-closure", "simplified"], repeats=1, cold_compile=False)
-    from study.experiments.bench_growth import sample_growth  # Figure 19: the growth of two cheap pipelines
-    timing["growth"] = {"samples": sample_growth(robot, ["loop-closure", "lumped-mass"], dts=(1e-3, 5e-4), rounds=1)}
-    ResultsDir(results).bench.write_text(json.dumps(timing))
-    # the design study (Figures 15 and 16) on one robot, one factor, one payload, three controller models, both
-    # plants: the session's small design study (tests/conftest.py), which test_design_study.py checks
-    shutil.copytree(ResultsDir(design).design.root, ResultsDir(results).design.root)
-    # the forward study on a 0.03 s line, two cheap engines, a short swing
-    write_forward_study(robot, ResultsDir(results).forward.root,
-                        path=PathSpec(kind="line", law="cycloidal", distance=0.01, duration=0.03),
-                        steps={"loop-closure": (5e-4, 2.5e-4)}, swing_seconds=0.03,
-                        choices=("loop-closure:mode=forward", "pinocchio:mode=forward"))
-    return results
-
-
 @pytest.fixture(scope="module")
-def drawn(robot, tmp_path_factory, design_results, tiny_maps_results):
-    """Every figure module on the small results: its data, and its matplotlib figure (kept open). The design
-    study and the maps are the session's (tests/conftest.py)."""
-    assert tiny_maps_results[2] == TINY_MAPS
-    results = build_small_results(robot, tmp_path_factory.mktemp("results"), design_results[0],
-                                  tiny_maps_results[0])
-    out = tmp_path_factory.mktemp("figures")
-    figures, close = {}, plt.close
-    made = {}
-    from study.report.figures import anim_cycle
-
-    stride = anim_cycle.STRIDE
-    try:
-        # the animation on every 100th sample of the cycle (6 frames, not 26: its frames are drawn alike)
-        anim_cycle.STRIDE = 100
-        plt.close = lambda fig=None: figures.setdefault(current[0], fig)  # save() closes: keep it instead
-        for name in FIGURES:
-            current = [name]
-            module = importlib.import_module(f"study.report.figures.{name}")
-            made[name] = (module, module.make(results, out))
-    finally:
-        plt.close, anim_cycle.STRIDE = close, stride
-    yield made, figures
-    for fig in figures.values():
-        plt.close(fig)
+def drawn(written_report):
+    """Every figure module on the session's small study, as its report drew it (tests/conftest.py): its
+    data, and its matplotlib figure (kept, with its canvas)."""
+    return written_report[1], written_report[2]
 
 
 def _overlap(a, b) -> bool:
@@ -137,6 +59,8 @@ def _neutral(rgba) -> bool:
 def test_every_figure_is_drawn(drawn):
     made, figures = drawn
     assert set(made) == set(FIGURES)
+    missing = {name: got["missing"] for name, (_, got) in made.items() if "missing" in got}
+    assert not missing, f"figures the small study should draw: {missing}"
     # the animation draws no numbered figure; every other module left one open figure
     assert set(figures) >= set(FIGURES) - {"anim_cycle"}
 

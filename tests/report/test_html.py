@@ -167,7 +167,7 @@ def test_errors_name_what_is_missing(tmp_path, small_report):
 
 @pytest.fixture(scope="module")
 def generated_report(study_report, tmp_path_factory) -> Path:
-    """A small study's real report: the session's (tests/report/conftest.py, the one test_report.py checks),
+    """A small study's real report: the session's (tests/conftest.py, the one test_report.py checks),
     copied so that the page is written beside a copy of it."""
     copy = tmp_path_factory.mktemp("html") / "report"
     shutil.copytree(study_report, copy)

@@ -16,27 +16,45 @@ from study.report.figures.common import fmt as _fmt
 from study.experiments.cases import PipelineChoice, build_cases, line_paths
 from study.experiments.sweep import sweep
 from study.report.claims import PAPER_LITERAL, QUOTES, normalise
+from study.report.figures import FIGURES
 
 def test_report_from_small_results(small_results, study_report):
-    # small_results and study_report: the session's small study and its report (tests/report/conftest.py)
+    # small_results and study_report: the session's small study and its report (tests/conftest.py)
     results = small_results
     text = (study_report / "report.md").read_text()
     # the sections in the order a reader needs them
     order = ["## The answer in brief", "## The paper's claims", "## Beyond the paper", "## Methods", "## Models",
              "## Figures", "## Provenance"]
     assert [text.index(s) for s in order] == sorted(text.index(s) for s in order)
-    for figure in ("fig1_robot", "fig2_arm_rates", "fig3_platform_rates", "fig4_sparsity", "fig5_deviation"):
-        assert (study_report / "figures" / f"{figure}.png").exists()
-        assert not (study_report / "figures" / f"{figure}.svg").exists()  # PNG only (FORMATS)
-    # no bench run and no convergence table in these results: the report says so instead of drawing
-    assert "`fig6_cost`: not drawn" in text and "`fig7_convergence`: not drawn" in text
-    # the claim about the stated model quotes the sweep's own number
+    for figure in FIGURES:  # the small study holds every figure's input
+        if figure != "anim_cycle":
+            assert (study_report / "figures" / f"{figure}.png").exists(), figure
+            assert not (study_report / "figures" / f"{figure}.svg").exists()  # PNG only (FORMATS)
+    assert "not drawn" not in text
+    # the claim about the stated model quotes the sweep's own number, over the paper's kind of path
     metrics = pd.read_csv(results / "sweep" / "metrics.csv")
-    worst = metrics[metrics.label == "simplified"].max_abs_omega_error.max()
-    assert f"max abs domega {_fmt(worst)} rad/s over 2 lines" in text
+    lines = metrics[(metrics.label == "simplified") & (metrics.path_kind == "line") & (metrics.law == "constant")]
+    worst, n_lines = lines.max_abs_omega_error.max(), lines.path.nunique()
+    assert n_lines == 4 and f"max abs domega {_fmt(worst)} rad/s over {n_lines} lines" in text
     # every caption is the figure module's own, from the numbers it drew
     from study.report.figures import fig5_deviation
     assert fig5_deviation.caption({"summary": {}}).startswith("**Figure 5.**")
+
+
+def test_a_figure_without_its_input_is_said_not_drawn(small_results, tmp_path, monkeypatch):
+    """No bench run and no convergence table in the results: the report says so instead of drawing (the two
+    figures only, on a copy of the small study without those two inputs)."""
+    from study.paths import ResultsDir
+    from study.report import figures
+    from study.report.writer import write_report
+
+    results = _copy(small_results, tmp_path)
+    ResultsDir(results).bench.unlink()
+    ResultsDir(results).convergence.table.unlink()
+    monkeypatch.setattr(figures, "FIGURES", ("fig6_cost", "fig7_convergence"))
+    text = write_report(results, tmp_path / "report").read_text()
+    assert "`fig6_cost`: not drawn" in text and "`fig7_convergence`: not drawn" in text
+    assert not list((tmp_path / "report" / "figures").glob("*.png"))
 
 
 def _copy(results, tmp_path):
@@ -66,10 +84,10 @@ def test_report_refuses_a_tampered_case_count(small_results, tmp_path, capsys):
     results = _copy(small_results, tmp_path)
     manifest_path = results / "sweep" / "manifest.json"
     manifest = json.loads(manifest_path.read_text())
-    manifest["n_cases"] = 999999
+    held, manifest["n_cases"] = manifest["n_cases"], 999999
     manifest_path.write_text(json.dumps(manifest))
     code, err = _report(results, tmp_path / "report", capsys)
-    assert code == 2 and err.count("\n") == 1 and "999999 cases" in err and "holds 6" in err, err
+    assert code == 2 and err.count("\n") == 1 and "999999 cases" in err and f"holds {held} " in err, err
     assert not (tmp_path / "report").exists()
 
 
@@ -107,10 +125,15 @@ def _table_rows(section: str) -> list[list[str]]:
 
 def test_report_structure_quotes_and_the_papers_own_combination(small_results, study_report):
     text = (study_report / "report.md").read_text()
-    # the answer: at most six bullets, the first one carrying a number
+    # the answer in two lists: the study's question first (actuator selection, control, the models as plants:
+    # one bullet each, each opening on its topic in bold, with numbers), then at most six bullets on the paper's
+    # claims, the first one carrying a number
     brief = _section(text, "## The answer in brief")
-    bullets = [line for line in brief.splitlines() if line.startswith("- ")]
-    assert 1 <= len(bullets) <= 6 and re.search(r"\d\.\d\de[-+]\d\d", bullets[0])
+    blocks = [[line for line in block.splitlines() if line.startswith("- ")] for block in brief.split("\n\n")]
+    question, paper = [block for block in blocks if block]
+    assert [line.split(":**", 1)[0] for line in question] == ["- **Actuator selection", "- **Control", "- **As plants"]
+    assert all(re.search(r"\d\.\d", line) for line in question)
+    assert 1 <= len(paper) <= 6 and re.search(r"\d\.\d\de[-+]\d\d", paper[0])
     # every row of the paper's claims quotes the paper: the quote cell is one of QUOTES, present in the paper
     claims = _section(text, "## The paper's claims")
     header = next(line for line in claims.splitlines() if line.startswith("| claim |"))
