@@ -206,8 +206,11 @@ def slow_setup():
 
 def test_in_sweep_cost_counts_what_a_case_costs_outside_its_timer(robot, slow_setup):
     # a case that burns BURN_S outside its own timer costs at least that much per case in the sweep: per
-    # sample at least BURN_S / samples beyond the loop closure's own figure, and its ratio to its timer
-    # is that large; at most BURN_S plus 20 ms a case of sweep machinery and the loop closure's own run
+    # sample at least BURN_S / samples beyond the loop closure's own figure, and its ratio to its timer is that
+    # large. At most three times the burn: the rest of the marginal cost is a case's share of the sweep's
+    # machinery and the loop closure's own run, ~10 ms a case on a quiet machine but 33 ms when the other core
+    # was busy (CPU seconds of the same work grow under contention: a bound of the burn plus 20 ms failed
+    # there): the bound says only that the burn is a third or more of what is measured, on any machine
     out = bg.in_sweep_cost(robot, pipelines=("slow-set-up",), paths=3, rounds=2)
     entry = out["pipelines"]["slow-set-up"]
     n = entry["samples"]
@@ -215,6 +218,6 @@ def test_in_sweep_cost_counts_what_a_case_costs_outside_its_timer(robot, slow_se
     own = entry["own_us_per_sample"]
     assert _positive(own) and own < 50.0  # the loop closure's timed loop: a few us per sample
     burn = 1e6 * BURN_S / n
-    assert burn <= entry["in_sweep_us_per_sample"] <= burn + 1e6 * 0.02 / n + 50.0
+    assert burn <= entry["in_sweep_us_per_sample"] <= 3.0 * burn
     assert entry["ratio"] == pytest.approx(entry["in_sweep_us_per_sample"] / own, rel=1e-12)
     assert min(entry["ratios"]) > burn / own
