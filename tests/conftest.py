@@ -31,22 +31,24 @@ def paper_path(robot):
 #: The controller models of the small design study: the exact model, the simplified model without its rods'
 #: mass, and PD only.
 DESIGN_TRACKED = ("reference", "simplified:rod_mass=ignored", "none")
+#: Its path: the first 0.1 s of the paper's line (100 controller ticks: the study's 0.5 s cycle costs five times
+#: as much; nothing the tests check depends on the path's length).
+DESIGN_PATH = PathSpec(duration=0.1)
 
 
 @pytest.fixture(scope="session")
 def design_results(tmp_path_factory):
     """results/ holding one small design study (``write_design``), made once for the session and read by
-    tests/experiments/test_design_study.py and the figures' small results (tests/report/test_figures.py): one
-    robot, one mass factor, one payload, three controller models, both plants (Pinocchio with the masses off
-    only, the study's own cut), on the paper's path. Read-only: a test that edits it works on a copy."""
-    from study.delta.trajectory import PathSpec
+    tests/experiments/test_design_study.py and the small study (below): one robot, one mass factor, one payload,
+    three controller models, both plants (Pinocchio with the masses off only, the study's own cut), on
+    DESIGN_PATH. Read-only: a test that edits it works on a copy."""
     from study.experiments.design_study import DesignOptions, write_design
     from study.paths import ResultsDir
 
     results = tmp_path_factory.mktemp("design") / "results"
     options = DesignOptions(robots=("d3s800",), factors=(2.0,), payload_fractions=(1.0,),
                             sensitivity_tracking={"d3s800": ("lumped-mass:split=half",)},
-                            tracking_models=DESIGN_TRACKED, path=PathSpec())
+                            tracking_models=DESIGN_TRACKED, path=DESIGN_PATH)
     write_design(ResultsDir(results).design.root, options)
     return results, options
 
@@ -90,10 +92,10 @@ def tiny_maps_results(tmp_path_factory):
 SWEEP_CHOICES = ("loop-closure", "simplified", "simplified:position=integrate,solver=lu", "mujoco")
 TORQUE_SMALL = ("loop-closure", "simplified", "lumped-mass", "lumped-mass:split=two-thirds",
                 "mujoco:drive=arms,method=projected")
-#: The paper path's formulation variants of Figure 3 and the paper's own combination (its claim row).
+#: The paper path's formulation variants of Figure 3 and the paper's own combination (its claim row); not the
+#: azimuth diagnostic (1.5 s of Gauss-Newton on the paper's path, drawn by Figure 2 only, like any variant).
 PAPER_SMALL = ("loop-closure", "simplified", "simplified:orientation=euler313,solver=lstsq",
-               "simplified:orientation=euler313,solver=linsolve", "simplified:flarm=azimuth,solver=lstsq",
-               PAPER_LITERAL)
+               "simplified:orientation=euler313,solver=linsolve", PAPER_LITERAL)
 CYCLE_SMALL = ("loop-closure", "simplified", "lumped-mass", "lumped-mass:split=two-thirds",
                "mujoco:drive=arms,method=projected")
 #: The animation in a frame every 100th sample of the 0.5 s cycle (6 frames, not 26: its frames are drawn alike;

@@ -26,7 +26,7 @@ from study.paths import ResultsDir
 
 #: The paper's path (0.8 m/s along a line for 0.25 s): its gentle arm jerk makes the exact loop's hold error
 #: tiny (3.6e-8 m measured), so that the loop itself can be tested below a micrometre; half the cycle's cost.
-PATH = PathSpec()
+PATH = PathSpec(duration=0.1)  # the session's small design study (tests/conftest.py)
 TRACKED = ("reference", "simplified:rod_mass=ignored", "none")
 
 

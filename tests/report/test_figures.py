@@ -186,3 +186,22 @@ def test_table_markdown_renders_rows():
     assert lines[0] == "| variant | max (rad/s) | n |"
     assert lines[2] == "| simplified | 1.23e-11 |  |" and lines[3] == "| a\\|b |  | 3 |"
     assert table_markdown([]) == []
+
+
+def test_a_laid_out_figure_is_saved_at_its_own_size_and_any_other_is_cropped(tmp_path):
+    """save(): a figure with a layout engine keeps its canvas (figsize x savefig.dpi pixels: the engine fitted
+    its content into it); one without is cropped to what it drew (here a label beyond its canvas, kept)."""
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    from study.report.figures.common import save
+
+    dpi = plt.rcParams["savefig.dpi"]
+    laid_out, _ = plt.subplots(figsize=(4.0, 3.0), layout="constrained")
+    (path,) = save(laid_out, tmp_path, "laid_out")
+    assert Image.open(path).size == (round(4.0 * dpi), round(3.0 * dpi))
+    free = plt.figure(figsize=(4.0, 3.0))
+    free.add_subplot().set_xlabel("a label drawn far below the canvas", labelpad=200)
+    (path,) = save(free, tmp_path, "free")
+    width, height = Image.open(path).size
+    assert height > round(3.0 * dpi)  # the crop took in the label outside the canvas

@@ -97,13 +97,19 @@ FORMATS = ("png",)
 
 
 def save(fig, out: Path, name: str) -> list[str]:
-    """``fig`` written atomically as ``out/name.<format>`` for each of ``FORMATS``; the paths, PNG first."""
+    """``fig`` written atomically as ``out/name.<format>`` for each of ``FORMATS``; the paths, PNG first.
+
+    A figure with a layout engine (every figure of the report: ``layout="constrained"``) is saved at its own
+    size, the engine having fitted its axes, titles and outside legend into it; a crop to the drawn content
+    (``bbox_inches="tight"``) drew each figure twice, about a fifth of the drawing time, for a border of a few
+    pixels. A figure without one is cropped, so that nothing it drew outside its canvas is lost."""
     out.mkdir(parents=True, exist_ok=True)
+    crop = "tight" if fig.get_layout_engine() is None else None
     paths = []
     for suffix in FORMATS:
         path = out / f"{name}.{suffix}"
         with atomic_path(path) as tmp:
-            fig.savefig(tmp, format=suffix, bbox_inches="tight")
+            fig.savefig(tmp, format=suffix, bbox_inches=crop)
         paths.append(str(path))
     plt.close(fig)
     return paths
