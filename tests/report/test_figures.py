@@ -19,6 +19,7 @@ from study.experiments.design import STUDY_CHOICES, TORQUE_CHOICES
 from study.experiments.paper_path import CYCLE_CHOICES, PAPER_PATH_CHOICES
 from study.pipelines import get_spec, pipeline_names
 from study.report.figures import FIGURES, table_markdown
+from study.report.figures.common import DPI
 
 MAX_CAPTION_WORDS = 60
 
@@ -68,9 +69,9 @@ def test_every_figure_is_drawn(drawn):
 @pytest.mark.parametrize("name", [f for f in FIGURES if f != "anim_cycle"])
 def test_legend_outside_the_data_and_no_title_collides(drawn, name):
     fig = drawn[1][name]
-    # the layout of a full draw (constrained layout, tick labels, title positions) without rasterizing it:
-    # the boxes compared below are the same, at a fraction of canvas.draw()'s cost
-    fig.draw_without_rendering()
+    # the boxes of the picture the report saved: the figure as save() left it, at the resolution it was saved
+    # at (another layout pass moved boxes by up to 9 px: constrained layout is not a fixed point of itself)
+    assert fig.dpi == matplotlib.rcParams["savefig.dpi"] == DPI
     renderer = fig.canvas.get_renderer()
     axes = [ax for ax in fig.axes if ax.get_visible()]
     for legend in _legends(fig):

@@ -17,8 +17,10 @@ from study.io import atomic_path  # noqa: E402
 from study.pipelines import REFERENCE, get_spec  # noqa: E402
 from study.pipelines.spec import Style  # noqa: E402
 
-plt.rcParams.update({"figure.dpi": 110, "savefig.dpi": 130, "font.size": 9, "axes.grid": True,
-                     "grid.alpha": 0.3})
+#: Pixels per inch of the saved figures, and of the figures on screen: one value, so that a figure measured after
+#: it was saved (its legend's and axes' boxes) is the picture in the file, not a layout at another resolution.
+DPI = 130
+plt.rcParams.update({"figure.dpi": DPI, "savefig.dpi": DPI, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
 def chain_angles_deg(manifest: Path) -> tuple[float, ...]:
     """The chain angles (deg) of the robot a result was computed for, from its manifest."""
