@@ -137,7 +137,7 @@ def build_small_results(robot, results: Path, design: Path, maps: Path) -> Path:
     timing["growth"] = {"samples": sample_growth(robot, ["loop-closure", "lumped-mass"], dts=(1e-3, 5e-4), rounds=1)}
     ResultsDir(results).bench.write_text(json.dumps(timing))
     # the design study (Figures 15 and 16) on one robot, one factor, one payload, three controller models, both
-    # plants: the session's small design study (tests/conftest.py), which test_design_study.py checks
+    # plants: the session's small design study (above), which test_design_study.py checks
     shutil.copytree(ResultsDir(design).design.root, ResultsDir(results).design.root)
     # the forward study on a 0.03 s line, two cheap engines, a short swing
     write_forward_study(robot, ResultsDir(results).forward.root,
@@ -233,7 +233,7 @@ XDIST_OWN_GROUP = ("tests/experiments/test_forward_study.py", "tests/experiments
 
 
 #: In a worker, the longest units first (measured, seconds of one quiet worker): xdist hands units out in the
-#: order collected, and the small study's group (~40 s) or the notebook (~5 s) collected last kept one worker
+#: order collected, and the small study's group (~30 s) or the notebook (~5 s) collected last kept one worker
 #: busy while the other had finished. Every other test keeps its place.
 XDIST_FIRST = ("small-study", "tests/test_examples.py",
                "tests/experiments/test_sweep_signals.py", "tests/pipelines/test_toy_pipeline.py")

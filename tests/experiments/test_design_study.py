@@ -24,9 +24,10 @@ from study.experiments import control, sizing
 from study.experiments.design_study import MASSES_OFF, MASSES_RIGHT, DesignData, DesignOptions, error_ranges
 from study.paths import ResultsDir
 
-#: The paper's path (0.8 m/s along a line for 0.25 s): its gentle arm jerk makes the exact loop's hold error
-#: tiny (3.6e-8 m measured), so that the loop itself can be tested below a micrometre; half the cycle's cost.
-PATH = PathSpec(duration=0.1)  # the session's small design study (tests/conftest.py)
+#: The first 0.1 s of the paper's path (0.8 m/s along a line; the session's small design study, tests/conftest.py):
+#: its gentle arm jerk makes the exact loop's hold error tiny (2.4e-8 m measured), so that the loop itself can be
+#: tested below a micrometre; a fifth of the cycle's cost.
+PATH = PathSpec(duration=0.1)
 TRACKED = ("reference", "simplified:rod_mass=ignored", "none")
 
 
@@ -105,15 +106,16 @@ def test_tracking_table(small, robot_d3s):
     t = _first_plant(data.tracking)
     assert (data.tracking.status == "ok").all(), data.tracking.message.tolist()
     exact = t.loc[("reference", MASSES_RIGHT)]
-    # exact model, exact plant, masses right: only the zero-order hold's error (3.6e-8 m measured on this
+    # exact model, exact plant, masses right: only the zero-order hold's error (2.4e-8 m measured on this
     # path); above 1e-6 m the loop itself would be wrong (a mismatch of model and plant)
     assert exact.max_position_error < 1e-6
     # every mass 20 % heavy in the controller: a force error of ~20 % of the inertial torques, far above the
-    # hold's error (measured 1.2e-4 against 3.6e-8 m); bound 10x
+    # hold's error (measured 1.2e-4 against 2.4e-8 m); bound 10x
     wrong = t.loc[("reference", MASSES_OFF)]
     assert wrong.max_position_error > 10 * exact.max_position_error
     # PD only (no model) is worse than computed torque with any model, masses right or off: measured 0.27 mm
     # against at most 0.027 mm with the masses right, 0.23 against at most 0.12 mm with them off; bound 1.5x
+    # (the same to two digits on the whole 0.25 s line)
     for masses in (MASSES_RIGHT, MASSES_OFF):
         pd_only = t.loc[("none", masses)].max_position_error
         models = t.xs(masses, level="masses").drop(index="none").max_position_error
