@@ -277,13 +277,15 @@ def _step_store(args):
     return StepStore(Path(args.store) / "steps")
 
 
-def _taken(note) -> str:
-    """The words a command prints after its output folder: computed here, or taken from the store."""
+def _taken(step) -> str:
+    """The words a command prints after its output folder (``step``: a ``step_store.StepRun``): nothing when
+    computed here, else where it was taken from."""
     from study.experiments.step_store import computed_date
 
-    if note is None:
+    if not step.taken:
         return ""
-    return f" (taken from the step store {note['taken_from']}: computed {computed_date(note)} by this code)"
+    return (f" (taken from the step store {step.note['taken_from']}: computed {computed_date(step.note)} "
+            "by this code)")
 
 
 def _floats(flag: str, text: str) -> tuple[float, ...]:
@@ -312,15 +314,10 @@ def cmd_design(args) -> int:
 
     folder = DesignDir(args.out) if args.out else ResultsDir().design
     options = DesignOptions(**given)
-    done = {}
-
-    def compute(out):
-        done["result"] = write_design(out, options, jobs=args.jobs)
-        return out
-
-    note = run_step(_step_store(args), "design", options.choices(), folder.root, compute, refresh=args.refresh_store)
-    if note is None:
-        result = done["result"]
+    step = run_step(_step_store(args), "design", options.choices(), folder.root,
+                    lambda out: write_design(out, options, jobs=args.jobs), refresh=args.refresh_store)
+    if not step.taken:
+        result = step.value
         cpu = result.cpu_seconds
         tracking = result.tracking
         print(f"design: sizing {len(result.sizing)} rows, mass sweep {len(result.sensitivity)}, tracking "
@@ -328,7 +325,7 @@ def cmd_design(args) -> int:
               + ", ".join(f"{k} {v:.1f}" for k, v in cpu.items()) + ")")
     else:
         tracking = pd.read_csv(folder.tracking, keep_default_na=False, na_values=[""])
-        print(f"design -> {folder.root}{_taken(note)}")
+        print(f"design -> {folder.root}{_taken(step)}")
     not_ok = tracking[tracking["status"] != "ok"]
     for row in not_ok.itertuples():
         print(f"warning: design: {row.plant} / {row.model} / masses {row.masses}: {row.status}: {row.message}",
@@ -607,20 +604,18 @@ def cmd_maps(args) -> int:
     store, results = _step_store(args), Path(args.out or RESULTS)
     with worker_pool(args.jobs) as pool:  # one pool for every robot: its workers start once
         for name in names:
-            robot, runs, folder = load(name), [], maps_dir(results, name).root
+            robot, folder = load(name), maps_dir(results, name).root
 
-            def compute(out, robot=robot, name=name, runs=runs):
-                runs.append(compute_maps(robot, name, out, deviation=not args.no_deviation, jobs=args.jobs,
-                                         pool=pool))
-                return out
+            def compute(out, robot=robot, name=name):
+                return compute_maps(robot, name, out, deviation=not args.no_deviation, jobs=args.jobs, pool=pool)
 
-            note = run_step(store, f"maps/{name}", {"robot": robot.to_dict(), "name": name,
+            step = run_step(store, f"maps/{name}", {"robot": robot.to_dict(), "name": name,
                                                     "deviation": not args.no_deviation}, folder, compute,
                             refresh=args.refresh_store)
-            if note is not None:
-                print(f"maps of {name} -> {folder}{_taken(note)}")
+            if step.taken:
+                print(f"maps of {name} -> {folder}{_taken(step)}")
                 continue
-            run = runs[-1]
+            run = step.value
             print(f"maps of {name} -> {folder} (working height {run.working_height:.4f} m; "
                   + ", ".join(f"{k} {v:.1f} s" for k, v in run.seconds.items()) + ")")
     return 0
@@ -725,9 +720,9 @@ def cmd_paper(args) -> int:
     from study.paths import ResultsDir
 
     robot, out = load_robot(args.robot), Path(args.out or ResultsDir().paper.root)
-    note = run_step(_step_store(args), "paper", {"robot": robot.to_dict()}, out,
+    step = run_step(_step_store(args), "paper", {"robot": robot.to_dict()}, out,
                     lambda folder: write_paper_data(robot, folder), refresh=args.refresh_store)
-    print(f"paper path: every study choice -> {out}{_taken(note)}")
+    print(f"paper path: every study choice -> {out}{_taken(step)}")
     return 0
 
 
@@ -739,14 +734,9 @@ def cmd_convergence(args) -> int:
 
     folder = ConvergenceDir(args.out) if args.out else ResultsDir().convergence
     robot = load_robot(args.robot)
-
-    def compute(out):
-        write_convergence(robot, out)
-        return out
-
-    note = run_step(_step_store(args), "convergence", {"robot": robot.to_dict()}, folder.root, compute,
-                    refresh=args.refresh_store)
-    print(f"convergence in dt -> {folder.table}{_taken(note)}")
+    step = run_step(_step_store(args), "convergence", {"robot": robot.to_dict()}, folder.root,
+                    lambda out: write_convergence(robot, out), refresh=args.refresh_store)
+    print(f"convergence in dt -> {folder.table}{_taken(step)}")
     return 0
 
 
@@ -758,9 +748,9 @@ def cmd_forward(args) -> int:
 
     folder = ForwardDir(args.out) if args.out else ResultsDir().forward
     robot = load_robot(args.robot)
-    note = run_step(_step_store(args), "forward", {"robot": robot.to_dict()}, folder.root,
-                    lambda out: write_forward_study(robot, out).root, refresh=args.refresh_store)
-    print(f"forward dynamics -> {folder.root}{_taken(note)}")
+    step = run_step(_step_store(args), "forward", {"robot": robot.to_dict()}, folder.root,
+                    lambda out: write_forward_study(robot, out), refresh=args.refresh_store)
+    print(f"forward dynamics -> {folder.root}{_taken(step)}")
     return 0
 
 

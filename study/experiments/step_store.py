@@ -147,31 +147,48 @@ class StepStore:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def run_step(store: StepStore | None, step: str, inputs: dict, out: Path, compute, refresh: bool = False):
+@dataclass(frozen=True)
+class StepRun:
+    """What ``run_step`` did: ``value`` is what ``compute`` returned when the step was computed in this run;
+    ``note`` the note of a step taken from the store (its files' record and where they came from). Exactly one
+    of the two says what happened: ``taken`` is whether the files came from the store."""
+
+    value: object = None
+    note: dict | None = None
+
+    @property
+    def taken(self) -> bool:
+        return self.note is not None
+
+
+def run_step(store: StepStore | None, step: str, inputs: dict, out: Path, compute,
+             refresh: bool = False) -> StepRun:
     """Take ``step`` from ``store`` when it holds it under this code and ``inputs``; else run it and store
     what it wrote. ``compute(folder)`` writes the step's files into ``folder`` (a fresh temporary folder
     beside ``out`` when there is a store, so that nothing but this run's files is stored; ``out`` itself
-    without one) and returns the folder it wrote them in. The files reach ``out`` together. Returns the
-    note of a taken step, or None when the step was computed in this run."""
+    without one) and returns what its caller wants back (a result object, or None). The files reach ``out``
+    together."""
     import time
 
     from study.pipelines import study_packages
 
     out = Path(out)
     if store is None:
-        compute(out)
+        value = compute(out)
         (out / TAKEN).unlink(missing_ok=True)
-        return None
+        return StepRun(value=value)
     key = step_key(step, inputs)
     if not refresh:
         note = store.take(step, key, out)
         if note is not None:
-            return note
+            return StepRun(note=note)
     wall, cpu = time.monotonic(), time.process_time()
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent) as tmp:
-        written = Path(compute(Path(tmp) / out.name))
-        files = sorted(f for f in written.iterdir() if f.is_file() and not f.name.startswith("."))
+        written = Path(tmp) / out.name
+        value = compute(written)
+        files = sorted(f for f in written.iterdir() if f.is_file() and not f.name.startswith(".")) \
+            if written.is_dir() else []
         if not files:
             raise StudyError(f"step {step} wrote no file")
         store.keep(step, key, inputs, files, {**provenance(study_packages()), "cpu": _cpu_name(),
@@ -182,7 +199,7 @@ def run_step(store: StepStore | None, step: str, inputs: dict, out: Path, comput
             for f, t in zip(files, temps):
                 shutil.copyfile(f, t)
     (out / TAKEN).unlink(missing_ok=True)  # the files are this run's: no note says otherwise
-    return None
+    return StepRun(value=value)
 
 
 def _gunzip(packed: bytes, size: int) -> bytes | None:

@@ -54,8 +54,10 @@ def _compute(calls: list, content: bytes = b"t,x\n0,1\n"):
 
 def test_a_stored_step_comes_back_byte_for_byte_and_a_refresh_recomputes(tmp_path):
     store, out, calls = ss.StepStore(tmp_path / "store"), tmp_path / "results" / "toy", []
-    assert ss.run_step(store, "toy", {"n": 1}, out, _compute(calls)) is None  # computed and kept
+    computed = ss.run_step(store, "toy", {"n": 1}, out, _compute(calls))  # computed and kept
+    assert not computed.taken and computed.note is None
     assert len(calls) == 1 and calls[0] != out  # in a temporary folder, not in place
+    assert computed.value == calls[0]  # what the computation returned (here the folder it wrote)
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "table.csv"]
     assert ss.taken_note(out) is None
     record = json.loads((store.folder("toy") / ss.RECORD).read_text())
@@ -63,13 +65,14 @@ def test_a_stored_step_comes_back_byte_for_byte_and_a_refresh_recomputes(tmp_pat
     assert gzip.decompress((store.folder("toy") / "table.csv.gz").read_bytes()) == b"t,x\n0,1\n"
 
     (out / "table.csv").unlink()
-    note = ss.run_step(store, "toy", {"n": 1}, out, _compute(calls))
-    assert len(calls) == 1 and note["key"] == record["key"]  # taken, not computed
+    taken = ss.run_step(store, "toy", {"n": 1}, out, _compute(calls))
+    assert taken.taken and taken.value is None
+    assert len(calls) == 1 and taken.note["key"] == record["key"]  # taken, not computed
     assert (out / "table.csv").read_bytes() == b"t,x\n0,1\n" and ss.taken_note(out)["step"] == "toy"
 
-    assert ss.run_step(store, "toy", {"n": 2}, out, _compute(calls, b"t,x\n0,2\n")) is None  # other inputs
+    assert not ss.run_step(store, "toy", {"n": 2}, out, _compute(calls, b"t,x\n0,2\n")).taken  # other inputs
     assert len(calls) == 2 and (out / "table.csv").read_bytes() == b"t,x\n0,2\n" and ss.taken_note(out) is None
-    assert ss.run_step(store, "toy", {"n": 2}, out, _compute(calls), refresh=True) is None
+    assert not ss.run_step(store, "toy", {"n": 2}, out, _compute(calls), refresh=True).taken
     assert len(calls) == 3
     assert not [p for p in store.root.iterdir() if p.name.startswith(".")]  # no temporary left behind
 
