@@ -149,9 +149,9 @@ class StepStore:
 
 @dataclass(frozen=True)
 class StepRun:
-    """What ``run_step`` did: ``value`` is what ``compute`` returned when the step was computed in this run;
-    ``note`` the note of a step taken from the store (its files' record and where they came from). Exactly one
-    of the two says what happened: ``taken`` is whether the files came from the store."""
+    """What ``run_step`` did: ``taken`` whether the files came from the store, then ``note`` is the store's note
+    (its files' record and where they came from) and ``value`` None; else ``value`` is what ``compute`` returned
+    in this run (which may itself be None) and ``note`` None."""
 
     value: object = None
     note: dict | None = None
