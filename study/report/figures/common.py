@@ -22,6 +22,7 @@ from study.pipelines.spec import Style  # noqa: E402
 DPI = 130
 plt.rcParams.update({"figure.dpi": DPI, "savefig.dpi": DPI, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
+
 def chain_angles_deg(manifest: Path) -> tuple[float, ...]:
     """The chain angles (deg) of the robot a result was computed for, from its manifest."""
     robot = json.loads(Path(manifest).read_text())["robot"]
@@ -103,8 +104,9 @@ def save(fig, out: Path, name: str) -> list[str]:
 
     A figure with a layout engine (every figure of the report: ``layout="constrained"``) is saved at its own
     size, the engine having fitted its axes, titles and outside legend into it; a crop to the drawn content
-    (``bbox_inches="tight"``) drew each figure twice, about a fifth of the drawing time, for a border of a few
-    pixels. A figure without one is cropped, so that nothing it drew outside its canvas is lost."""
+    (``bbox_inches="tight"``) measured every artist's extent once more, about a fifth of the drawing time, for
+    a border of a few pixels. A figure without one is cropped, so that nothing it drew outside its canvas is
+    lost."""
     out.mkdir(parents=True, exist_ok=True)
     crop = "tight" if fig.get_layout_engine() is None else None
     paths = []
