@@ -218,7 +218,7 @@ def study_report(written_report):
 #: run by hand, `make property`) the marks do nothing.
 XDIST_GROUPS = {
     # the small design study and the tiny maps (above), and the session's small study that copies both, its
-    # report and the figures that report drew (tests/report/conftest.py)
+    # report and the figures that report drew (above)
     "tests/experiments/test_design_study.py": "small-study",
     "tests/experiments/test_maps.py": "small-study",
     "tests/report/test_figures.py": "small-study",
